@@ -1,0 +1,23 @@
+# RISoUAV: both commands do all set-up on a fresh machine (ros2_ws/bootstrap.sh, idempotent).
+SHELL := /bin/bash
+WS := ros2_ws
+ENV := source $(WS)/env.sh &&
+OUT ?= out/demo
+PYTEST_ARGS ?=
+
+.PHONY: bootstrap demo test bench clean
+
+bootstrap:
+	@$(WS)/bootstrap.sh
+
+demo: bootstrap
+	@$(ENV) risouav demo --out $(OUT)
+
+test: bootstrap
+	@$(ENV) python -m pytest $(PYTEST_ARGS)
+
+bench: bootstrap
+	@$(ENV) python bench/run.py
+
+clean:
+	rm -rf $(WS)/build $(WS)/install $(WS)/log out

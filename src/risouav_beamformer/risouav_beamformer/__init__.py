@@ -1,0 +1,1 @@
+"""RISoUAV passive beamforming: per-element RIS phase shifts, eq. (17), and achieved SNR."""

@@ -1,0 +1,1 @@
+"""RISoUAV bridge: MAVLink bridge, simulated vehicle, MCAP recorder and the risouav command."""

@@ -1,0 +1,34 @@
+"""Package set-up for risouav_bridge (ament_python)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'risouav_bridge'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', glob('launch/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='RISoUAV team',
+    maintainer_email='team@risouav.dev',
+    description=(
+        'RISoUAV MAVLink bridge, simulated PX4-style vehicle, MCAP recorder, replay, '
+        'launcher and the risouav command.'),
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'mavlink_bridge = risouav_bridge.bridge_node:main',
+            'risouav = risouav_bridge.cli:main',
+        ],
+    },
+)

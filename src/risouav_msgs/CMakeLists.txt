@@ -1,0 +1,24 @@
+cmake_minimum_required(VERSION 3.8)
+project(risouav_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/MapRoute.msg"
+  "msg/TubeSphere.msg"
+  "msg/TubePath.msg"
+  "msg/Setpoint.msg"
+  "msg/PhaseShifts.msg"
+  "msg/LinkQuality.msg"
+  "msg/VehicleState.msg"
+  "msg/AmbulanceState.msg"
+  "msg/MissionStatus.msg"
+  "msg/MavlinkPacket.msg"
+  DEPENDENCIES std_msgs geometry_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,28 @@
+# Per-element RIS phase shifts vartheta_m, eq. (17), and the geometry they were computed from.
+
+std_msgs/Header header
+
+# Phase shift of each of the M elements, wrapped to [0, 2 pi). rad.
+float64[] phase_shifts
+
+# Direction cosine of the BS->RIS arrival w.r.t. the array axis, phi_BSRU (eq. (6)). 1.
+float64 phi_bsru
+
+# Direction cosine of the RIS->MT departure w.r.t. the array axis, phi_RUMT (eq. (7)). 1.
+float64 phi_rumt
+
+# Common phase offset varpi of eq. (17). rad.
+float64 varpi
+
+# UAV heading theta the array axis was taken from. rad.
+float64 yaw
+
+# Carrier wavelength lambda and element spacing d. m.
+float64 wavelength
+float64 element_spacing
+
+# UAV (RIS) position, ambulance (MT) position and base station position used. ENU, m.
+geometry_msgs/Point uav_position
+geometry_msgs/Point mt_position
+geometry_msgs/Point bs_position
+string bs_id

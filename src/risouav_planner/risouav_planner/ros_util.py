@@ -1,0 +1,70 @@
+"""Shared rclpy plumbing for the RISoUAV nodes: run loop, QoS, diagnostics, conversions."""
+
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Latched topics (route, tube path, markers): late joiners get the last message.
+LATCHED_QOS = QoSProfile(
+    depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
+
+
+def run_node(node_factory, args=None, threads=2):
+    """Init rclpy, spin the node, and shut down quietly on SIGINT/SIGTERM (Jazzy main())."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        executor = MultiThreadedExecutor(num_threads=threads)
+        executor.add_node(node)
+        node.get_logger().info('ready')
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # a node that cannot start says why, once, and exits non-zero
+        print(f'fatal: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus for a node on /diagnostics."""
+
+    def __init__(self, node, name=None):
+        self._node = node
+        self._name = name or node.get_fully_qualified_name()
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+    def report(self, level, message, **values):
+        """Publish a status: level is 'ok', 'warn', 'error' or 'stale'."""
+        status = DiagnosticStatus(
+            level=LEVELS[level], name=self._name, message=str(message),
+            hardware_id='risouav',
+            values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(msg)
+
+
+def to_point(xyz):
+    """Numpy/sequence [x, y(, z)] to geometry_msgs/Point."""
+    z = float(xyz[2]) if len(xyz) > 2 else 0.0
+    return Point(x=float(xyz[0]), y=float(xyz[1]), z=z)
+
+
+def from_point(p):
+    """geometry_msgs/Point to a [x, y, z] list."""
+    return [p.x, p.y, p.z]

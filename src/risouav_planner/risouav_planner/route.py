@@ -1,0 +1,63 @@
+"""The ambulance's map route R[k] with segment travel times T[k] (eq. (13), Table I rows 1-2)."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from risouav_planner.errors import RisouavError
+
+
+@dataclass(frozen=True)
+class MapRoute:
+    """Route points R[k] (K+1, 2) in ENU metres and segment times T[k] (K,) in seconds."""
+
+    route_points: np.ndarray
+    segment_times: np.ndarray
+    route_id: str = ''
+
+    @property
+    def times(self):
+        """Schedule time at each route point: 0 at R[0], T = sum T[k] at R[K] (Table I row 2)."""
+        return np.concatenate([[0.0], np.cumsum(self.segment_times)])
+
+    @property
+    def duration(self):
+        """Total travel time T = sum_k T[k]."""
+        return float(np.sum(self.segment_times))
+
+    def position_at(self, t):
+        """Ambulance position p^MT at schedule time t (linear along each segment)."""
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        times = self.times
+        x = np.interp(t, times, self.route_points[:, 0])
+        y = np.interp(t, times, self.route_points[:, 1])
+        return np.stack([x, y], axis=-1)
+
+
+def make_route(route_points, segment_times, route_id='', where='route'):
+    """Validate and build a MapRoute; raise RisouavError naming the first problem found."""
+    try:
+        pts = np.asarray(route_points, dtype=float)
+        times = np.asarray(segment_times, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise RisouavError(f'route points and segment times must be numbers ({exc})', where)
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+        raise RisouavError(
+            f'route_points must be a list of [x, y] points, got shape {pts.shape}', where)
+    pts = pts[:, :2]
+    if len(pts) < 2:
+        raise RisouavError(f'a route needs at least two route points, got {len(pts)}', where)
+    if times.ndim != 1 or len(times) != len(pts) - 1:
+        raise RisouavError(
+            f'segment_times must have one entry per segment ({len(pts) - 1}), '
+            f'got {times.size}', where)
+    bad = np.flatnonzero(~np.isfinite(pts).all(axis=1))
+    if bad.size:
+        raise RisouavError(f'route point R[{bad[0]}] is not finite: {pts[bad[0]].tolist()}', where)
+    bad = np.flatnonzero(~np.isfinite(times) | (times <= 0))
+    if bad.size:
+        k = bad[0] + 1
+        raise RisouavError(
+            f'segment time T[{k}] must be a positive finite number of seconds, '
+            f'got {times[bad[0]]}', where)
+    return MapRoute(pts, times, str(route_id))

@@ -1,0 +1,72 @@
+"""route_listener: takes the ambulance's map route, validates it, republishes it latched."""
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from risouav_msgs.msg import MapRoute as MapRouteMsg
+import yaml
+
+from risouav_planner.errors import RisouavError
+from risouav_planner.route import make_route
+from risouav_planner.ros_util import Diagnostics, from_point, LATCHED_QOS, run_node, to_point
+
+
+class RouteListener(Node):
+    """Validates incoming routes; the last good route stays in force on bad input."""
+
+    def __init__(self):
+        super().__init__('route_listener')
+        self.declare_parameter('route_file', '', ParameterDescriptor(
+            description='YAML file with route_points [[x, y], ...] and segment_times [s, ...]',
+            read_only=True))
+        self._pub = self.create_publisher(MapRouteMsg, 'route', LATCHED_QOS)
+        self._diag = Diagnostics(self)
+        self._route = None
+        self.create_subscription(MapRouteMsg, 'route_in', self._on_route, 10)
+        route_file = self.get_parameter('route_file').value
+        if route_file:
+            self._load_file(route_file)
+        else:
+            self._diag.report('ok', 'waiting for a route')
+
+    def _load_file(self, path):
+        try:
+            with open(path) as f:
+                data = yaml.safe_load(f) or {}
+            route = make_route(data.get('route_points'), data.get('segment_times'),
+                               data.get('route_id', path), where=path)
+        except (OSError, yaml.YAMLError, RisouavError) as exc:
+            self._reject(str(exc))
+            return
+        self._accept(route)
+
+    def _on_route(self, msg):
+        try:
+            route = make_route([from_point(p) for p in msg.route_points], list(msg.segment_times),
+                               msg.route_id, where=f'route {msg.route_id!r}')
+        except RisouavError as exc:
+            self._reject(str(exc))
+            return
+        self._accept(route)
+
+    def _reject(self, why):
+        self.get_logger().error(f'route rejected: {why}')
+        kept = self._route.route_id if self._route else 'none'
+        self._diag.report('error', f'route rejected: {why}', route_in_force=kept)
+
+    def _accept(self, route):
+        self._route = route
+        msg = MapRouteMsg(route_id=route.route_id,
+                          route_points=[to_point(p) for p in route.route_points],
+                          segment_times=[float(t) for t in route.segment_times])
+        msg.header.frame_id = 'map'
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub.publish(msg)
+        self.get_logger().info(f'route {route.route_id!r} accepted: {len(route.route_points)} '
+                               f'points, {route.duration:.1f} s')
+        self._diag.report('ok', 'route accepted', route_in_force=route.route_id,
+                          points=len(route.route_points))
+
+
+def main(args=None):
+    """Entry point of the route_listener executable."""
+    return run_node(RouteListener, args)

@@ -1,0 +1,35 @@
+"""Shared fixtures: an isolated ROS_DOMAIN_ID per test and an rclpy context to test from."""
+
+import itertools
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+_counter = itertools.count()
+
+
+def allocate_domain_id():
+    """A ROS_DOMAIN_ID in 1..100 unlikely to clash with parallel runs or other tests."""
+    return 1 + (os.getpid() * 37 + next(_counter) * 11) % 100
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """Give the test (and every process it starts) its own ROS domain on localhost."""
+    domain = allocate_domain_id()
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return domain
+
+
+@pytest.fixture
+def ros_context(ros_domain):
+    """An rclpy context on the test's domain, shut down after the test."""
+    import rclpy
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    yield context
+    context.try_shutdown()
