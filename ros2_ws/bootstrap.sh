@@ -18,6 +18,10 @@ trap fail ERR
 
 say() { echo "bootstrap: $*"; }
 
+# One bootstrap at a time per workspace (parallel make targets, helpers, CI).
+exec 9>"$WS/.bootstrap.lock"
+flock 9
+
 STEP="check system tools"
 missing=()
 for tool in cmake make gcc g++; do
