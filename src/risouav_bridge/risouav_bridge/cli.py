@@ -18,6 +18,7 @@ def main(argv=None):
 # command -> (module, function taking argv); commands register here as they are built.
 COMMANDS = {
     'demo': ('risouav_bridge.demo', 'main'),
+    'launch': ('risouav_bridge.launcher', 'main'),
 }
 
 

@@ -1,12 +1,9 @@
-"""Shared fixtures: an isolated ROS_DOMAIN_ID per test and an rclpy context to test from."""
+"""Shared fixtures (all test dirs): an isolated ROS_DOMAIN_ID per test and an rclpy context."""
 
 import itertools
 import os
-import sys
 
 import pytest
-
-sys.path.insert(0, os.path.dirname(__file__))
 
 _counter = itertools.count()
 
