@@ -1,4 +1,5 @@
-"""`make bench`: run every bench/bench_*.py, print one table, write bench/results.json.
+"""
+`make bench`: run every bench/bench_*.py, print one table, write bench/results.json.
 
 Each benchmark module defines run() returning a list of dicts with keys figure, value, unit,
 target (a string such as '>= 200000' or '' when the issue sets none) and settings (a dict of

@@ -61,7 +61,7 @@ class LaunchUnderTest(Launch):
 
 @pytest.fixture
 def launch(ros_domain):
-    """Factory: launch(path, only=None, echo=False, **args) -> LaunchUnderTest (auto-stopped)."""
+    """Start launch files: call it with (path, only=None, echo=False, **args); auto-stopped."""
     started = []
 
     def start(path, only=None, echo=False, **arguments):
@@ -105,7 +105,7 @@ class TestNode:
         return received
 
     def wait_for_message(self, msg_type, topic, timeout=30.0, predicate=None, qos=10):
-        """The first message on topic (matching predicate); AssertionError on timeout."""
+        """Return the first message on topic (matching predicate); fail on timeout."""
         received = self.collect(msg_type, topic, qos)
         return wait_until(lambda: next((m for m in list(received)
                                         if predicate is None or predicate(m)), None),

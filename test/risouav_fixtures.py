@@ -9,7 +9,7 @@ _counter = itertools.count()
 
 
 def allocate_domain_id():
-    """A ROS_DOMAIN_ID in 1..100 unlikely to clash with parallel runs or other tests."""
+    """Pick a ROS_DOMAIN_ID in 1..100 unlikely to clash with parallel runs or other tests."""
     return 1 + (os.getpid() * 37 + next(_counter) * 11) % 100
 
 
@@ -24,7 +24,7 @@ def ros_domain(monkeypatch):
 
 @pytest.fixture
 def ros_context(ros_domain):
-    """An rclpy context on the test's domain, shut down after the test."""
+    """Provide an rclpy context on the test's domain, shut down after the test."""
     import rclpy
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=ros_domain)

@@ -5,7 +5,7 @@ from risouav_msgs.msg import TubePath, TubeSphere
 
 
 def tube_path():
-    """A TubePath with every field set to a distinct, non-default value."""
+    """Build a TubePath with every field set to a distinct, non-default value."""
     msg = TubePath(route_id='dense_urban/A-B', energy=123.25, energy_joules=45678.5,
                    valid_chains='340282366920938463463374607431768211457', seed=42,
                    segment_times=[8.0, 8.3, 5.2])

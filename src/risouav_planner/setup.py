@@ -28,6 +28,7 @@ setup(
     entry_points={
         'console_scripts': [
             'route_listener = risouav_planner.route_listener_node:main',
+            'ambulance = risouav_planner.ambulance_node:main',
         ],
     },
 )

@@ -35,7 +35,7 @@ _KNOWN = {
 
 
 def ament_prefixes():
-    """The install prefixes on AMENT_PREFIX_PATH, in search order."""
+    """Return the install prefixes on AMENT_PREFIX_PATH, in search order."""
     return [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
 
 
@@ -144,8 +144,11 @@ class LaunchDescription:
                 ros += ['--params-file', self.substitute(str(param['from']), where)]
             else:
                 value = self._value(param['value'], where)
-                text = yaml.safe_dump(value, default_flow_style=True, width=1 << 20)
-                text = text.strip().removesuffix('...').strip()
+                if isinstance(value, str):
+                    text = value  # as launch_ros: the substituted text is read as YAML by rcl
+                else:
+                    text = yaml.safe_dump(value, default_flow_style=True, width=1 << 20)
+                    text = text.strip().removesuffix('...').strip()
                 ros += ['-p', f'{param["name"]}:={text}']
         for remap in body.get('remap', []) or []:
             ros += ['-r', f'{self.substitute(str(remap["from"]), where)}:='
