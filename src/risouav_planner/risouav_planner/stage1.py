@@ -1,0 +1,417 @@
+"""
+Exact minimum-energy chain and exact chain count for Stage 1 (Table I rows 6-12).
+
+The paper enumerates the prospective chains Xi_1..Xi_aleph through the random candidates
+Q[k, q_k] and keeps the one of minimum energy (15). Because the speed limits (1) couple one step,
+and the acceleration limits (14) and the energy (15) couple only two consecutive steps, a dynamic
+programme over (previous candidate, current candidate) pairs gives the same exact minimum in
+O(K Q^3) instead of O(Q^K), and the same recursion counts the valid chains (the paper's aleph)
+exactly. Counts are carried modulo several primes (so that numpy can do the sums with BLAS) and
+recombined with the Chinese remainder theorem into an exact Python int: they exceed 2^64.
+
+Everything here works on plain arrays. The physics (inputs (13), limits (1) and (14), energy
+(15)) comes in through an EnergyModel: its reference functions (the energy module's, with the
+contract signatures) are used by the brute-force enumerators, and a vectorised kernel that
+evaluates the same formulas on (previous step, current step) tensors is used by the DP. The
+tests check that both agree on random instances.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Callable, List, Optional
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass
+class ChainProblem:
+    """
+    The layered graph of Stage 1.
+
+    Layer 0 is the UAV's start pose (one fixed node); layer k = 1..K holds the Q_k accepted
+    candidates Q[k, q] of route point R[k] (positions (Q_k, 3), yaws (Q_k,)). segment_times[k-1]
+    is T[k]. edge_ok[k-1] (Q_{k-1}, Q_k) marks pairs whose straight flight is collision-free
+    (None: all pairs are); the speed limits (1) are applied on top of it by the solver.
+    """
+
+    start_position: np.ndarray
+    start_yaw: float
+    positions: List[np.ndarray]
+    yaws: List[np.ndarray]
+    segment_times: np.ndarray
+    edge_ok: Optional[List[np.ndarray]] = None
+
+    @property
+    def num_steps(self):
+        """K, the number of route segments."""
+        return len(self.positions)
+
+    def layer(self, k):
+        """Positions (Q,3) and yaws (Q,) of layer k (0 = the start pose)."""
+        if k == 0:
+            return (np.asarray(self.start_position, float).reshape(1, 3),
+                    np.asarray([self.start_yaw], float))
+        return np.asarray(self.positions[k - 1], float), np.asarray(self.yaws[k - 1], float)
+
+
+@dataclass
+class EnergyModel:
+    """
+    Inputs (13), limits (1)/(14) and energy (15) of Stage 1.
+
+    segment_inputs(p_prev, yaw_prev, p_next, yaw_next, T) -> U (..., 4); speed_ok(U) -> bool;
+    accel_ok(U_prev, U_next, T) -> bool; step_energy(U_prev, U_next, T) -> float: the reference
+    functions (broadcasting, contract signatures with limits/settings bound). The scalar fields
+    parametrise the vectorised DP kernel, which evaluates the same formulas:
+    step energy = alpha_1 (|v_x| + |v_y| + |u| + |omega|) + alpha_2 sum |Delta U| / T (the
+    paper's v_x + v_y without absolute values when literal_sum), acceleration
+    |Delta v| / T <= v_dot_max with v = |(v_x, v_y)|, |Delta u| / T <= u_dot_max,
+    |Delta omega| / T <= w_dot_max. from_hover: the first step starts from U = 0 (hover), for
+    both (14) and (15).
+    """
+
+    segment_inputs: Callable
+    speed_ok: Callable
+    accel_ok: Callable
+    step_energy: Callable
+    alpha_1: float
+    alpha_2: float
+    literal_sum: bool
+    v_dot_max: float
+    u_dot_max: float
+    w_dot_max: float
+    from_hover: bool = True
+
+
+@dataclass
+class ChainSolution:
+    """Result of the DP: minimum energy (15), chosen candidate per layer 1..K, exact count."""
+
+    feasible: bool
+    energy: float
+    chain: Optional[np.ndarray]
+    valid_chains: int
+    inputs: Optional[np.ndarray]
+    dead_step: Optional[int] = None
+    dead_reason: str = ''
+    reachable: List[np.ndarray] = field(default_factory=list)
+    edge_counts: List[int] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------------------
+# exact counting modulo primes
+
+
+def _is_prime(n):
+    """Deterministic Miller-Rabin for n < 3.3e24."""
+    if n < 2:
+        return False
+    small = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37)
+    for p in small:
+        if n % p == 0:
+            return n == p
+    d, s = n - 1, 0
+    while d % 2 == 0:
+        d //= 2
+        s += 1
+    for a in small:
+        x = pow(a, d, n)
+        if x in (1, n - 1):
+            continue
+        for _ in range(s - 1):
+            x = x * x % n
+            if x == n - 1:
+                break
+        else:
+            return False
+    return True
+
+
+def _primes_below(limit, count):
+    """The `count` largest primes below limit."""
+    out = []
+    n = limit - 1
+    while len(out) < count:
+        if _is_prime(n):
+            out.append(n)
+        n -= 1
+    return out
+
+
+def _modulus_set(layer_sizes):
+    """
+    Primes whose product exceeds the number of all chains prod Q_k.
+
+    A sum of at most max(Q) residues below p must stay below 2^52 so that float64 matrix
+    products are exact.
+    """
+    qmax = max(max(layer_sizes), 2)
+    limit = 2 ** 52 // qmax
+    bits = sum(math.log2(max(q, 1)) for q in layer_sizes) + 1.0
+    count = int(bits // math.log2(limit / 2)) + 1
+    return np.array(_primes_below(limit, count), dtype=float)
+
+
+def _crt(residues, moduli):
+    """Chinese remainder theorem: the unique x < prod(moduli) with x = r_i mod m_i."""
+    x, m = 0, 1
+    for r, p in zip(residues, moduli):
+        r, p = int(r), int(p)
+        t = ((r - x) * pow(m, -1, p)) % p
+        x += m * t
+        m *= p
+    return x
+
+
+# ---------------------------------------------------------------------------------------------
+# the DP
+
+
+def step_inputs(problem, model):
+    """U[k, q_{k-1}^k] of eq. (13) for every pair of consecutive layers: list of (Qa, Qb, 4)."""
+    out = []
+    for k in range(1, problem.num_steps + 1):
+        pa, ya = problem.layer(k - 1)
+        pb, yb = problem.layer(k)
+        out.append(np.asarray(model.segment_inputs(
+            pa[:, None, :], ya[:, None], pb[None, :, :], yb[None, :],
+            float(problem.segment_times[k - 1])), dtype=float))
+    return out
+
+
+def edge_masks(problem, model, inputs):
+    """Pairs that are collision-free and within the speed limits (1): list of (Qa, Qb) bool."""
+    masks = []
+    for k, u in enumerate(inputs):
+        ok = np.asarray(model.speed_ok(u), dtype=bool)
+        if problem.edge_ok is not None:
+            ok = ok & np.asarray(problem.edge_ok[k], dtype=bool)
+        masks.append(ok)
+    return masks
+
+
+def _first_step(model, u1, t1):
+    """Energy and acceleration check of the first step, from hover (U = 0) when from_hover."""
+    zero = np.zeros_like(u1)
+    if model.from_hover:
+        e = np.asarray(model.step_energy(zero, u1, t1), dtype=float)
+        ok = np.asarray(model.accel_ok(zero, u1, t1), dtype=bool)
+    else:
+        e = _input_term(model, u1)
+        ok = np.ones(u1.shape[:-1], dtype=bool)
+    return e, ok
+
+
+def _input_term(model, u):
+    """alpha_1 (v_x + v_y + |u| + |omega|) of eq. (15), |v_x| + |v_y| unless literal_sum."""
+    if model.literal_sum:
+        h = u[..., 0] + u[..., 1]
+    else:
+        h = np.abs(u[..., 0]) + np.abs(u[..., 1])
+    return model.alpha_1 * (h + np.abs(u[..., 2]) + np.abs(u[..., 3]))
+
+
+def _transition(model, ua, ub, t):
+    """
+    The alpha_2 terms of (15) and the limits (14) for all (h, i, j).
+
+    ua = U[k-1] (H, I, 4), ub = U[k] (I, J, 4); returns (H, I, J) float and bool, computed in
+    place so that Q = 100 needs a handful of 8 MB tensors.
+    """
+    h, i = ua.shape[:2]
+    j = ub.shape[1]
+    acc = np.empty((h, i, j))
+    tmp = np.empty((h, i, j))
+    ok = np.empty((h, i, j), dtype=bool)
+    np.subtract(ub[None, :, :, 0], ua[:, :, None, 0], out=acc)
+    np.abs(acc, out=acc)
+    for c in (1, 2, 3):
+        np.subtract(ub[None, :, :, c], ua[:, :, None, c], out=tmp)
+        np.abs(tmp, out=tmp)
+        acc += tmp
+        if c == 2:
+            np.less_equal(tmp, model.u_dot_max * t, out=ok)
+        elif c == 3:
+            ok &= tmp <= model.w_dot_max * t
+    va = np.hypot(ua[..., 0], ua[..., 1])
+    vb = np.hypot(ub[..., 0], ub[..., 1])
+    np.subtract(vb[None, :, :], va[:, :, None], out=tmp)
+    np.abs(tmp, out=tmp)
+    ok &= tmp <= model.v_dot_max * t
+    acc *= model.alpha_2 / t
+    return acc, ok
+
+
+def solve_chains(problem, model, count=True):
+    """
+    Minimum of eq. (15) over all valid chains and their exact number aleph (Table I rows 8-12).
+
+    State: the pair (candidate at k-1, candidate at k), i.e. the step k with its input U[k].
+    best[k][i, j] = alpha_1-term(U[k][i,j]) + min_h (best[k-1][h, i] + alpha_2-term(h, i, j))
+    over the h for which (14) holds between U[k-1][h,i] and U[k][i,j]; count[k][i, j] is the sum
+    of count[k-1][h, i] over the same h. This is exact, not a heuristic: (14) and (15) involve
+    only two consecutive steps, so the best chain through a pair extends the best chain ending
+    in it. The paper enumerates instead; see brute_force_chains for that.
+    """
+    times = np.asarray(problem.segment_times, dtype=float)
+    k_steps = problem.num_steps
+    inputs = step_inputs(problem, model)
+    edges = edge_masks(problem, model, inputs)
+    sizes = [1] + [len(p) for p in problem.positions]
+    moduli = _modulus_set(sizes) if count else None
+    sol = ChainSolution(False, math.inf, None, 0, None,
+                        edge_counts=[int(e.sum()) for e in edges])
+
+    e1, ok1 = _first_step(model, inputs[0], times[0])
+    ok = edges[0] & ok1
+    best = np.where(ok, e1, np.inf)
+    cnt = ok[:, :, None] * np.ones(len(moduli)) if count else None
+    back = []
+    sol.reachable.append(ok)
+    if not ok.any():
+        sol.dead_step = 1
+        sol.dead_reason = 'edges' if not edges[0].any() else 'accel'
+        return sol
+    for k in range(2, k_steps + 1):
+        ua, ub = inputs[k - 2], inputs[k - 1]
+        a2, ok_t = _transition(model, ua, ub, times[k - 1])
+        ok_t &= edges[k - 1][None, :, :]
+        ok_t &= np.isfinite(best)[:, :, None]
+        a2 += best[:, :, None]
+        a2[~ok_t] = np.inf
+        arg = np.argmin(a2, axis=0)
+        new = np.take_along_axis(a2, arg[None], axis=0)[0]
+        reach = np.isfinite(new)
+        new += _input_term(model, ub)
+        new[~reach] = np.inf
+        if count:
+            # cnt_new[i, j, p] = sum_h cnt[h, i, p] ok_t[h, i, j], exact in float64 (see above)
+            okf = np.ascontiguousarray(ok_t.transpose(1, 0, 2), dtype=float)   # (I, H, J)
+            cp = np.ascontiguousarray(cnt.transpose(1, 2, 0))                  # (I, P, H)
+            prod = np.matmul(cp, okf)                                          # (I, P, J)
+            cnt = np.fmod(prod.transpose(0, 2, 1), moduli)                     # (I, J, P)
+        back.append(arg.astype(np.int32))
+        best = new
+        sol.reachable.append(reach)
+        if not reach.any():
+            sol.dead_step = k
+            sol.dead_reason = 'edges' if not edges[k - 1].any() else 'accel'
+            return sol
+    flat = int(np.argmin(best))
+    i_last, j_last = np.unravel_index(flat, best.shape)
+    chain = np.empty(k_steps + 1, dtype=int)       # chain[k] = candidate index at layer k
+    chain[k_steps], chain[k_steps - 1] = j_last, i_last
+    for k in range(k_steps, 1, -1):
+        chain[k - 2] = back[k - 2][chain[k - 1], chain[k]]
+    sol.feasible = True
+    sol.energy = float(best[i_last, j_last])
+    sol.chain = chain[1:]
+    sol.inputs = np.stack([inputs[k][chain[k], chain[k + 1]] for k in range(k_steps)])
+    if count:
+        res = np.fmod(cnt.astype(np.int64).reshape(-1, len(moduli)).sum(axis=0),
+                      moduli.astype(np.int64))
+        sol.valid_chains = _crt(res.tolist(), moduli.astype(np.int64).tolist())
+    return sol
+
+
+def chain_energy(problem, model, chain):
+    """Eq. (15) of one chain (indices into layers 1..K), with the reference functions."""
+    inputs = step_inputs(problem, model)
+    times = np.asarray(problem.segment_times, dtype=float)
+    prev = np.zeros(4)
+    total = 0.0
+    last = 0
+    for k, q in enumerate(chain):
+        u = inputs[k][last, q]
+        if k == 0 and not model.from_hover:
+            total += float(_input_term(model, u))
+        else:
+            total += float(model.step_energy(prev, u, times[k]))
+        prev, last = u, q
+    return total
+
+
+# ---------------------------------------------------------------------------------------------
+# brute force: the paper's enumeration
+
+
+def _chains_block(problem, model, inputs, edges, idx):
+    """Validity and energy of the chains idx (n, K), with the reference functions."""
+    times = np.asarray(problem.segment_times, dtype=float)
+    n, k_steps = idx.shape
+    prev_idx = np.zeros(n, dtype=int)
+    prev_u = np.zeros((n, 4))
+    ok = np.ones(n, dtype=bool)
+    energy = np.zeros(n)
+    for k in range(k_steps):
+        u = inputs[k][prev_idx, idx[:, k]]
+        ok &= edges[k][prev_idx, idx[:, k]]
+        if k == 0 and not model.from_hover:
+            energy += _input_term(model, u)
+        else:
+            ok &= np.asarray(model.accel_ok(prev_u, u, times[k]), dtype=bool)
+            energy += np.asarray(model.step_energy(prev_u, u, times[k]), dtype=float)
+        prev_idx, prev_u = idx[:, k], u
+    return ok, energy
+
+
+def brute_force_chains(problem, model, block=1 << 16):
+    """
+    The paper's enumeration (Table I rows 8-12): every one of prod Q_k chains is built and checked.
+
+    No pruning and no recursion: each chain's steps are checked against (1), (14) and the
+    collision mask and its energy (15) is summed with the reference functions. Returns
+    (min energy or inf, chain indices or None, number of valid chains).
+    """
+    inputs = step_inputs(problem, model)
+    edges = edge_masks(problem, model, inputs)
+    sizes = [len(p) for p in problem.positions]
+    total = int(np.prod(sizes, dtype=object))
+    best, best_chain, count = math.inf, None, 0
+    for start in range(0, total, block):
+        flat = np.arange(start, min(total, start + block))
+        idx = np.stack(np.unravel_index(flat, sizes), axis=1)
+        ok, energy = _chains_block(problem, model, inputs, edges, idx)
+        count += int(ok.sum())
+        if ok.any():
+            e = np.where(ok, energy, np.inf)
+            m = int(np.argmin(e))
+            if e[m] < best:
+                best, best_chain = float(e[m]), idx[m].copy()
+    return best, best_chain, count
+
+
+def valid_chain_energies(problem, model, limit=200000):
+    """
+    Energies (15) of every valid chain, by pruned breadth-first enumeration (the RRT view).
+
+    Branches are cut as soon as a step violates (1), (14) or the collision mask, as in the
+    paper's tree. Returns (energies (aleph,), chains (aleph, K)) or None when more than `limit`
+    partial chains would be alive at some layer.
+    """
+    inputs = step_inputs(problem, model)
+    edges = edge_masks(problem, model, inputs)
+    times = np.asarray(problem.segment_times, dtype=float)
+    e1, ok1 = _first_step(model, inputs[0], times[0])
+    ok1 = ok1[0] & edges[0][0]
+    chains = np.flatnonzero(ok1)[:, None]
+    energy = e1[0][ok1]
+    last_u = inputs[0][0][ok1]
+    for k in range(1, problem.num_steps):
+        qn = inputs[k].shape[1]
+        n = len(chains)
+        if n * qn > limit * 4:
+            return None
+        prev = np.repeat(chains[:, -1], qn)
+        nxt = np.tile(np.arange(qn), n)
+        up = np.repeat(last_u, qn, axis=0)
+        un = inputs[k][prev, nxt]
+        ok = edges[k][prev, nxt] & np.asarray(model.accel_ok(up, un, times[k]), dtype=bool)
+        en = np.repeat(energy, qn) + np.asarray(model.step_energy(up, un, times[k]), float)
+        chains = np.concatenate([np.repeat(chains, qn, axis=0), nxt[:, None]], axis=1)[ok]
+        energy, last_u = en[ok], un[ok]
+        if len(chains) > limit:
+            return None
+    return energy, chains

@@ -1,0 +1,141 @@
+"""Stage 1 (Table I): exact DP against the paper's enumeration, counting, and the tube planner."""
+
+import math
+
+import numpy as np
+import pytest
+
+from risouav_planner import stage1
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _paper_model(alpha_1=1.0, alpha_2=0.5, literal_sum=False, v_max=12.0, u_max=8.0,
+                 w_max=np.pi / 6, v_dot_max=3.0, u_dot_max=2.0, w_dot_max=0.5, from_hover=True):
+    """An independent statement of (13), (1), (14), (15), written from the paper."""
+    def segment_inputs(pa, ya, pb, yb, t):
+        d = (np.asarray(pb) - np.asarray(pa)) / t
+        w = _wrap(np.asarray(yb) - np.asarray(ya)) / t
+        d, w = np.broadcast_arrays(d, w[..., None])
+        return np.concatenate([d, w[..., :1]], axis=-1)
+
+    def speed_ok(u):
+        return ((np.hypot(u[..., 0], u[..., 1]) <= v_max) & (np.abs(u[..., 2]) <= u_max)
+                & (np.abs(u[..., 3]) <= w_max))
+
+    def accel_ok(ua, ub, t):
+        ua, ub = np.broadcast_arrays(ua, ub)
+        dv = np.abs(np.hypot(ub[..., 0], ub[..., 1]) - np.hypot(ua[..., 0], ua[..., 1]))
+        return ((dv <= v_dot_max * t) & (np.abs(ub[..., 2] - ua[..., 2]) <= u_dot_max * t)
+                & (np.abs(ub[..., 3] - ua[..., 3]) <= w_dot_max * t))
+
+    def step_energy(ua, ub, t):
+        ua, ub = np.broadcast_arrays(ua, ub)
+        vx, vy = ub[..., 0], ub[..., 1]
+        h = vx + vy if literal_sum else np.abs(vx) + np.abs(vy)
+        e1 = alpha_1 * (h + np.abs(ub[..., 2]) + np.abs(ub[..., 3]))
+        return e1 + alpha_2 * np.abs(ub - ua).sum(axis=-1) / t
+
+    return stage1.EnergyModel(segment_inputs, speed_ok, accel_ok, step_energy, alpha_1, alpha_2,
+                              literal_sum, v_dot_max, u_dot_max, w_dot_max, from_hover)
+
+
+def _random_problem(rng, k_steps, q_max, collide=0.15):
+    sizes = rng.integers(1, q_max + 1, size=k_steps)
+    times = rng.uniform(3.0, 9.0, size=k_steps)
+    centre = np.zeros(3)
+    pos, yaws, edges = [], [], []
+    prev = 1
+    for k in range(k_steps):
+        centre = centre + np.array([rng.uniform(10, 50), rng.uniform(-30, 30), 0.0])
+        p = centre + rng.uniform([-40, -40, 35], [40, 40, 90], size=(sizes[k], 3))
+        pos.append(p)
+        yaws.append(rng.uniform(-np.pi, np.pi, size=sizes[k]))
+        edges.append(rng.random((prev, sizes[k])) >= collide)
+        prev = sizes[k]
+    return stage1.ChainProblem(np.array([0.0, 0.0, 40.0]), 0.0, pos, yaws, times, edges)
+
+
+def _random_model(rng):
+    return _paper_model(
+        alpha_1=rng.uniform(0.1, 2), alpha_2=rng.uniform(0.1, 2),
+        literal_sum=bool(rng.random() < 0.3),
+        v_max=rng.uniform(8, 20), u_max=rng.uniform(4, 12), w_max=rng.uniform(0.3, 1.5),
+        v_dot_max=rng.uniform(0.5, 4), u_dot_max=rng.uniform(0.5, 4),
+        w_dot_max=rng.uniform(0.05, 0.6), from_hover=bool(rng.random() < 0.8))
+
+
+@pytest.mark.parametrize('seed', range(60))
+def test_dp_equals_brute_force(seed):
+    rng = np.random.default_rng(1000 + seed)
+    problem = _random_problem(rng, int(rng.integers(1, 6)), 5)
+    model = _random_model(rng)
+    sol = stage1.solve_chains(problem, model)
+    best, chain, count = stage1.brute_force_chains(problem, model)
+    assert sol.valid_chains == count
+    assert sol.feasible == (count > 0)
+    if count:
+        assert math.isclose(sol.energy, best, rel_tol=1e-9, abs_tol=1e-9)
+        # the DP's chain is valid and has the energy it claims, by the reference functions
+        assert math.isclose(stage1.chain_energy(problem, model, sol.chain), sol.energy,
+                            rel_tol=1e-9, abs_tol=1e-9)
+        pruned = stage1.valid_chain_energies(problem, model)
+        assert len(pruned[0]) == count
+        assert math.isclose(pruned[0].min(), best, rel_tol=1e-9, abs_tol=1e-9)
+    else:
+        assert sol.dead_step is not None
+
+
+def test_some_random_instances_are_constrained():
+    """The equivalence above is not vacuous: limits cut chains, and some instances die."""
+    cut = dead = 0
+    for seed in range(60):
+        rng = np.random.default_rng(1000 + seed)
+        problem = _random_problem(rng, int(rng.integers(1, 6)), 5)
+        sol = stage1.solve_chains(problem, _random_model(rng))
+        total = int(np.prod([len(p) for p in problem.positions]))
+        cut += 0 < sol.valid_chains < total
+        dead += sol.valid_chains == 0
+    assert cut >= 10 and dead >= 3
+
+
+def test_count_exceeds_64_bits_exactly():
+    """A fully connected 40-layer problem with 7 candidates per layer has exactly 7^40 chains."""
+    k_steps, q = 40, 7
+    pos = [np.array([[30.0 * (k + 1), 0.0, 50.0]]) + np.linspace(0, 0.6, q)[:, None]
+           for k in range(k_steps)]
+    yaws = [np.zeros(q) for _ in range(k_steps)]
+    problem = stage1.ChainProblem(np.array([0.0, 0.0, 50.0]), 0.0, pos, yaws,
+                                  np.full(k_steps, 5.0))
+    model = _paper_model(v_dot_max=100, u_dot_max=100, w_dot_max=100)
+    sol = stage1.solve_chains(problem, model)
+    assert sol.valid_chains == q ** k_steps
+    assert sol.valid_chains > 2 ** 64
+
+
+def test_count_with_a_forbidden_pair_matches_closed_form():
+    """Removing one pair at one step removes exactly the chains through it: q^K - q^(K-2)."""
+    k_steps, q = 30, 5
+    pos = [np.array([[30.0 * (k + 1), 0.0, 50.0]]) + np.linspace(0, 0.4, q)[:, None]
+           for k in range(k_steps)]
+    edges = [np.ones((1 if k == 0 else q, q), bool) for k in range(k_steps)]
+    edges[10][2, 3] = False
+    problem = stage1.ChainProblem(np.array([0.0, 0.0, 50.0]), 0.0, pos,
+                                  [np.zeros(q)] * k_steps, np.full(k_steps, 5.0), edges)
+    model = _paper_model(v_dot_max=100, u_dot_max=100, w_dot_max=100)
+    assert stage1.solve_chains(problem, model).valid_chains == q ** k_steps - q ** (k_steps - 2)
+
+
+def test_dead_step_reports_speed_and_acceleration():
+    rng = np.random.default_rng(5)
+    problem = _random_problem(rng, 4, 4, collide=0.0)
+    fast = problem.positions[2] + np.array([500.0, 0, 0])     # nothing reachable at k = 3
+    problem.positions[2] = fast
+    model = _paper_model(v_dot_max=100, u_dot_max=100, w_dot_max=100, w_max=10)
+    sol = stage1.solve_chains(problem, model)
+    assert not sol.feasible and sol.dead_step == 3 and sol.dead_reason == 'edges'
+    problem = _random_problem(rng, 4, 4, collide=0.0)
+    sol = stage1.solve_chains(problem, _paper_model(v_dot_max=1e-3, w_max=10))
+    assert not sol.feasible and sol.dead_reason == 'accel'
