@@ -215,29 +215,31 @@ def _input_term(model, u):
 
 def _transition(model, ua, ub, t):
     """
-    The alpha_2 terms of (15) and the limits (14) for all (h, i, j).
+    The alpha_2 terms of (15) and the limits (14) for all (i, h, j), middle index first.
 
-    ua = U[k-1] (H, I, 4), ub = U[k] (I, J, 4); returns (H, I, J) float and bool, computed in
-    place so that Q = 100 needs a handful of 8 MB tensors.
+    ua = U[k-1] (H, I, 4), ub = U[k] (I, J, 4); returns (I, H, J) float and bool, computed in
+    place so that Q = 100 needs a handful of 8 MB tensors, laid out so that the count's matrix
+    product over h needs no transpose.
     """
     h, i = ua.shape[:2]
     j = ub.shape[1]
-    acc = np.empty((h, i, j))
-    tmp = np.empty((h, i, j))
-    ok = np.empty((h, i, j), dtype=bool)
-    np.subtract(ub[None, :, :, 0], ua[:, :, None, 0], out=acc)
+    ut = np.ascontiguousarray(ua.transpose(1, 0, 2))        # (I, H, 4)
+    acc = np.empty((i, h, j))
+    tmp = np.empty((i, h, j))
+    ok = np.empty((i, h, j), dtype=bool)
+    np.subtract(ub[:, None, :, 0], ut[:, :, None, 0], out=acc)
     np.abs(acc, out=acc)
     for c in (1, 2, 3):
-        np.subtract(ub[None, :, :, c], ua[:, :, None, c], out=tmp)
+        np.subtract(ub[:, None, :, c], ut[:, :, None, c], out=tmp)
         np.abs(tmp, out=tmp)
         acc += tmp
         if c == 2:
             np.less_equal(tmp, model.u_dot_max * t, out=ok)
         elif c == 3:
             ok &= tmp <= model.w_dot_max * t
-    va = np.hypot(ua[..., 0], ua[..., 1])
+    va = np.hypot(ut[..., 0], ut[..., 1])
     vb = np.hypot(ub[..., 0], ub[..., 1])
-    np.subtract(vb[None, :, :], va[:, :, None], out=tmp)
+    np.subtract(vb[:, None, :], va[:, :, None], out=tmp)
     np.abs(tmp, out=tmp)
     ok &= tmp <= model.v_dot_max * t
     acc *= model.alpha_2 / t
@@ -276,22 +278,21 @@ def solve_chains(problem, model, count=True):
         return sol
     for k in range(2, k_steps + 1):
         ua, ub = inputs[k - 2], inputs[k - 1]
-        a2, ok_t = _transition(model, ua, ub, times[k - 1])
-        ok_t &= edges[k - 1][None, :, :]
-        ok_t &= np.isfinite(best)[:, :, None]
-        a2 += best[:, :, None]
+        a2, ok_t = _transition(model, ua, ub, times[k - 1])          # (I, H, J)
+        ok_t &= edges[k - 1][:, None, :]
+        ok_t &= np.isfinite(best).T[:, :, None]
+        a2 += best.T[:, :, None]
         a2[~ok_t] = np.inf
-        arg = np.argmin(a2, axis=0)
-        new = np.take_along_axis(a2, arg[None], axis=0)[0]
+        arg = np.argmin(a2, axis=1)                                     # (I, J)
+        new = np.take_along_axis(a2, arg[:, None, :], axis=1)[:, 0, :]
         reach = np.isfinite(new)
         new += _input_term(model, ub)
         new[~reach] = np.inf
         if count:
-            # cnt_new[i, j, p] = sum_h cnt[h, i, p] ok_t[h, i, j], exact in float64 (see above)
-            okf = np.ascontiguousarray(ok_t.transpose(1, 0, 2), dtype=float)   # (I, H, J)
-            cp = np.ascontiguousarray(cnt.transpose(1, 2, 0))                  # (I, P, H)
-            prod = np.matmul(cp, okf)                                          # (I, P, J)
-            cnt = np.fmod(prod.transpose(0, 2, 1), moduli)                     # (I, J, P)
+            # cnt_new[i, j, p] = sum_h cnt[h, i, p] ok_t[i, h, j], exact in float64 (see above)
+            cp = np.ascontiguousarray(cnt.transpose(1, 2, 0))              # (I, P, H)
+            prod = np.matmul(cp, ok_t.astype(float))                       # (I, P, J)
+            cnt = np.fmod(prod.transpose(0, 2, 1), moduli)                 # (I, J, P)
         back.append(arg.astype(np.int32))
         best = new
         sol.reachable.append(reach)
