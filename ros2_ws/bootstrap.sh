@@ -9,6 +9,8 @@ ROOT="$(cd "$WS/.." && pwd)"
 VENV="$WS/venv"
 REQ="$WS/requirements.txt"
 STEP="start"
+DEPS_ONLY=0
+[ "${1:-}" = "--deps-only" ] && DEPS_ONLY=1  # venv only, no colcon build (container layers)
 
 fail() {
     echo "bootstrap: FAILED at step '$STEP' (see the output above)" >&2
@@ -54,6 +56,19 @@ if [ -z "$PY" ]; then
     false
 fi
 
+STEP="check Python headers"
+if ! "$PY" -c 'import os, sys, sysconfig; \
+sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))'; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        say "installing python3-dev and python3-venv from Debian (Python.h is needed to build)"
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+            python3-dev python3-venv >/dev/null
+    else
+        echo "bootstrap: Python.h not found: install the python3-dev package" >&2
+        false
+    fi
+fi
+
 STEP="create virtual environment"
 if [ ! -x "$VENV/bin/python" ]; then
     say "creating $VENV"
@@ -81,6 +96,11 @@ STEP="fix CMake paths of the manylinux wheels"
 if [ ! -f "$VENV/.cmake-fixup" ]; then
     "$VENV/bin/python" "$WS/fixup_cmake.py" "$VENV"
     touch "$VENV/.cmake-fixup"
+fi
+
+if [ "$DEPS_ONLY" = 1 ]; then
+    say "dependencies ready (--deps-only: no build)"
+    exit 0
 fi
 
 STEP="colcon build"
