@@ -1,0 +1,279 @@
+"""
+mcap_recorder: records every topic of the graph to a rosbag2-compatible MCAP bag.
+
+Topics are discovered while running (every `discovery_interval` s) and filtered by the
+`topics` list or the `include`/`exclude` regexes. Each subscription requests the QoS that
+matches all of the topic's publishers, as rosbag2 does (reliable only when every publisher is
+reliable, transient_local only when every publisher is, so that latched messages are caught),
+and takes raw CDR bytes: no decode/encode in the hot path. Callbacks only append to a queue; a
+writer thread owns the MCAP writer, flushing at least every `flush_interval` s. SIGINT/SIGTERM
+finalise the file with its summary and metadata.yaml. Counts of received, written and dropped
+messages go to /diagnostics every second and to stdout at exit.
+"""
+
+import collections
+import datetime
+import os
+import re
+import sys
+import threading
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from risouav_bridge.mcap_io import BagWriter, ROSBAG2_CHUNK_SIZE
+from risouav_bridge.mcap_schema import INFINITE_DURATION, message_definition, SchemaNotFound
+from risouav_planner.ros_util import Diagnostics
+
+_INFINITE_NS = 9223372036854775807
+
+
+def qos_to_dict(qos):
+    """Convert an rclpy QoSProfile to the QoS dict written to offered_qos_profiles."""
+    def duration(d):
+        ns = d.nanoseconds
+        if ns >= _INFINITE_NS:
+            return dict(INFINITE_DURATION)
+        return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+    return {'history': qos.history.name.lower(), 'depth': int(qos.depth),
+            'reliability': qos.reliability.name.lower(),
+            'durability': qos.durability.name.lower(), 'deadline': duration(qos.deadline),
+            'lifespan': duration(qos.lifespan), 'liveliness': qos.liveliness.name.lower(),
+            'liveliness_lease_duration': duration(qos.liveliness_lease_duration),
+            'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions)}
+
+
+def request_qos(offers, depth):
+    """Choose the QoS that connects to every offer (rosbag2's adapt_request_to_offers)."""
+    reliable = bool(offers) and all(o.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+    latched = bool(offers) and all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                   for o in offers)
+    pub_depth = max([o.depth for o in offers] + [1])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=max(depth, pub_depth),
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                    else DurabilityPolicy.VOLATILE)), latched, pub_depth
+
+
+def topic_selected(name, topics, include, exclude, include_hidden=False):
+    """Whether a topic is recorded: listed (or matching include), not excluded, not hidden."""
+    if not include_hidden and any(part.startswith('_') for part in name.split('/')):
+        return False
+    if topics:
+        if name not in topics:
+            return False
+    elif include is not None and not include.search(name):
+        return False
+    return not (exclude is not None and exclude.search(name))
+
+
+class McapRecorder(Node):
+    """Discovers topics, subscribes raw with matched QoS, and hands messages to the writer."""
+
+    def __init__(self):
+        super().__init__('mcap_recorder')
+        ro = {'read_only': True}
+        params = {
+            'output': ('', 'bag directory to create (default rosbag2_<date>-<time>)'),
+            'topics': ([''], 'exact topic names to record (empty: all, filtered by regexes)'),
+            'include': ('', 'regex a topic must match to be recorded (empty: all)'),
+            'exclude': ('', 'regex of topics not to record'),
+            'include_hidden': (False, 'also record hidden topics (a part starting with _)'),
+            'compression': ('none', 'chunk compression: none or zstd'),
+            'chunk_size': (ROSBAG2_CHUNK_SIZE, 'chunk size before compression, bytes'),
+            'max_bag_size': (0, 'split after this many bytes (0: never)'),
+            'max_bag_duration': (0.0, 'split after this many seconds (0: never)'),
+            'flush_interval': (1.0, 'longest time between flushes to disk, s'),
+            'discovery_interval': (0.2, 'period of topic discovery, s'),
+            'queue_size': (1000000, 'messages buffered for the writer before dropping'),
+            'subscription_depth': (1000, 'minimum history depth of the subscriptions'),
+            'fsync': (True, 'fsync the file after every flush'),
+            'executor': ('single', 'single: rclpy executor, with publish timestamps; events: '
+                                   'the faster EventsExecutor, whose callbacks get no message '
+                                   'info (publish time = receive time then)'),
+        }
+        for name, (default, text) in params.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=text, **ro))
+        p = {name: self.get_parameter(name).value for name in params}
+        output = p['output'] or datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+        self._topics = set(t for t in p['topics'] if t)
+        self._include = re.compile(p['include']) if p['include'] else None
+        self._exclude = re.compile(p['exclude']) if p['exclude'] else None
+        self._include_hidden = p['include_hidden']
+        self._depth = int(p['subscription_depth'])
+        self._queue_size = int(p['queue_size'])
+        if p['executor'] not in ('single', 'events'):
+            raise ValueError(f"executor must be single or events, not {p['executor']!r}")
+        self.executor_kind = p['executor']
+        self.writer = BagWriter(
+            output, compression=p['compression'], chunk_size=p['chunk_size'],
+            max_bag_size=p['max_bag_size'], max_bag_duration=p['max_bag_duration'],
+            flush_interval=p['flush_interval'], fsync=p['fsync'])
+        self.output = self.writer.bag_dir
+        self._queue = collections.deque()
+        self._wake = threading.Event()
+        self._stop = False
+        self._subs = {}
+        self._skipped = set()
+        self._next_key = 0
+        self.received = 0
+        self.dropped = 0
+        self.write_error = None
+        self._thread = threading.Thread(target=self._write_loop, name='mcap_writer',
+                                        daemon=True)
+        self._thread.start()
+        self._diag = Diagnostics(self, 'mcap_recorder')
+        self.discover()
+        self.create_timer(float(p['discovery_interval']), self.discover)
+        self.create_timer(1.0, self._report)
+
+    # -- discovery ---------------------------------------------------------------------------
+    def discover(self):
+        """Subscribe to every new topic that has publishers and passes the filters."""
+        for name, types in self.get_topic_names_and_types():
+            if name in self._subs or name in self._skipped:
+                continue
+            if not topic_selected(name, self._topics, self._include, self._exclude,
+                                  self._include_hidden):
+                self._skipped.add(name)
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            if not infos:
+                continue  # wait for a publisher, so that its QoS can be matched
+            type_name = types[0]
+            try:
+                encoding, text = message_definition(type_name)
+            except SchemaNotFound as exc:
+                self.get_logger().warning(f'not recording {name}: {exc}')
+                self._skipped.add(name)
+                continue
+            offers = [i.qos_profile for i in infos]
+            qos, latched, pub_depth = request_qos(offers, self._depth)
+            type_hash = str(infos[0].topic_type_hash) if infos[0].topic_type_hash else ''
+            if not type_hash.startswith('RIHS'):
+                type_hash = ''
+            key = self._next_key
+            self._next_key += 1
+            self._queue.append(('topic', name, type_name, encoding, text,
+                                [qos_to_dict(o) for o in offers], type_hash,
+                                pub_depth if latched else 0))
+            msg_type = _import_type(type_name)
+            self._subs[name] = self.create_subscription(
+                msg_type, name, self._make_callback(key), qos, raw=True)
+            self.get_logger().info(
+                f'recording {name} ({type_name}, {qos.reliability.name.lower()}, '
+                f'{qos.durability.name.lower()})')
+
+    def _make_callback(self, key):
+        queue = self._queue
+        limit = self._queue_size
+
+        def on_message(data, info):
+            self.received += 1
+            if len(queue) >= limit:
+                self.dropped += 1
+                return
+            queue.append((key, info['received_timestamp'], info['source_timestamp'],
+                          info.get('publication_sequence_number', 0), data))
+
+        def on_message_only(data):
+            self.received += 1
+            if len(queue) >= limit:
+                self.dropped += 1
+                return
+            now = time.time_ns()
+            queue.append((key, now, now, 0, data))
+        return on_message if self.executor_kind == 'single' else on_message_only
+
+    # -- writing -----------------------------------------------------------------------------
+    def _write_loop(self):
+        writer = self.writer
+        queue = self._queue
+        keys = {}
+        try:
+            while True:
+                stop = self._stop
+                while queue:
+                    item = queue.popleft()
+                    if item[0] == 'topic':
+                        keys[len(keys)] = writer.add_topic(
+                            item[1], item[2], item[3], item[4], item[5], item[6],
+                            latched_depth=item[7])
+                        continue
+                    key, recv, sent, seq, data = item
+                    writer.write(keys[key], recv, sent, data, seq)
+                writer.maybe_flush()
+                if stop:
+                    break
+                time.sleep(0.002)
+        except Exception as exc:  # a failing disk must be said, not swallowed
+            self.write_error = exc
+            print(f'mcap_recorder: writing failed: {exc}', file=sys.stderr, flush=True)
+
+    def stats(self):
+        """Return the counts of received, written and dropped messages."""
+        return {'received': self.received, 'written': self.writer.written,
+                'dropped': self.dropped + len(self._queue) * (self.write_error is not None),
+                'queued': len(self._queue), 'topics': self._next_key}
+
+    def _report(self):
+        s = self.stats()
+        level = 'ok' if not (s['dropped'] or self.write_error) else 'warn'
+        self._diag.report(level, f'recording to {self.output}', file=self.output, **s)
+
+    def close(self):
+        """Stop subscriptions, drain the queue, finalise the bag; returns the stats."""
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._subs.clear()
+        self._stop = True
+        self._thread.join()
+        if self.write_error is None:
+            self.writer.close()
+        return self.stats()
+
+
+def _import_type(type_name):
+    package, namespace, name = type_name.split('/')
+    module = __import__(f'{package}.{namespace}', fromlist=[name])
+    return getattr(module, name)
+
+
+def main(args=None):
+    """Entry point of the mcap_recorder executable."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = McapRecorder()
+        if node.executor_kind == 'events':
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        print(f'mcap_recorder: ready, recording to {node.output}', flush=True)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # a recorder that cannot start says why and exits non-zero
+        print(f'mcap_recorder: fatal: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            s = node.close()
+            print(f"mcap_recorder: received {s['received']} written {s['written']} "
+                  f"dropped {s['dropped']} topics {s['topics']} -> {node.output}", flush=True)
+            if node.write_error is not None or s['dropped']:
+                code = code or 3
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    os._exit(main())
