@@ -18,9 +18,12 @@ tests check that both agree on random instances.
 
 from dataclasses import dataclass, field
 import math
+import time
 from typing import Callable, List, Optional
 
 import numpy as np
+
+from risouav_planner.errors import RisouavError
 
 TWO_PI = 2.0 * np.pi
 
@@ -67,9 +70,9 @@ class EnergyModel:
     parametrise the vectorised DP kernel, which evaluates the same formulas:
     step energy = alpha_1 (|v_x| + |v_y| + |u| + |omega|) + alpha_2 sum |Delta U| / T (the
     paper's v_x + v_y without absolute values when literal_sum), acceleration
-    |Delta v| / T <= v_dot_max with v = |(v_x, v_y)|, |Delta u| / T <= u_dot_max,
-    |Delta omega| / T <= w_dot_max. from_hover: the first step starts from U = 0 (hover), for
-    both (14) and (15).
+    |Delta (v_x, v_y)| / T <= v_dot_max (the paper's |Delta |(v_x, v_y)|| when accel_literal),
+    |Delta u| / T <= u_dot_max, |Delta omega| / T <= w_dot_max. from_hover: the first step
+    starts from U = 0 (hover), for both (14) and (15).
     """
 
     segment_inputs: Callable
@@ -83,6 +86,7 @@ class EnergyModel:
     u_dot_max: float
     w_dot_max: float
     from_hover: bool = True
+    accel_literal: bool = False
 
 
 @dataclass
@@ -226,22 +230,29 @@ def _transition(model, ua, ub, t):
     ut = np.ascontiguousarray(ua.transpose(1, 0, 2))        # (I, H, 4)
     acc = np.empty((i, h, j))
     tmp = np.empty((i, h, j))
+    dvx = np.empty((i, h, j))
     ok = np.empty((i, h, j), dtype=bool)
-    np.subtract(ub[:, None, :, 0], ut[:, :, None, 0], out=acc)
-    np.abs(acc, out=acc)
-    for c in (1, 2, 3):
+    np.subtract(ub[:, None, :, 0], ut[:, :, None, 0], out=dvx)
+    np.subtract(ub[:, None, :, 1], ut[:, :, None, 1], out=tmp)
+    if model.accel_literal:
+        va = np.hypot(ut[..., 0], ut[..., 1])
+        vb = np.hypot(ub[..., 0], ub[..., 1])
+        np.subtract(vb[:, None, :], va[:, :, None], out=acc)
+        np.abs(acc, out=acc)
+        np.less_equal(acc, model.v_dot_max * t, out=ok)
+    else:
+        # |Delta (v_x, v_y)| <= v_dot_max T, compared squared (hypot is slow on tensors)
+        np.multiply(dvx, dvx, out=acc)
+        acc += tmp * tmp
+        np.less_equal(acc, (model.v_dot_max * t) ** 2, out=ok)
+    np.abs(dvx, out=acc)
+    np.abs(tmp, out=tmp)
+    acc += tmp
+    for c in (2, 3):
         np.subtract(ub[:, None, :, c], ut[:, :, None, c], out=tmp)
         np.abs(tmp, out=tmp)
         acc += tmp
-        if c == 2:
-            np.less_equal(tmp, model.u_dot_max * t, out=ok)
-        elif c == 3:
-            ok &= tmp <= model.w_dot_max * t
-    va = np.hypot(ut[..., 0], ut[..., 1])
-    vb = np.hypot(ub[..., 0], ub[..., 1])
-    np.subtract(vb[:, None, :], va[:, :, None], out=tmp)
-    np.abs(tmp, out=tmp)
-    ok &= tmp <= model.v_dot_max * t
+        ok &= tmp <= (model.u_dot_max if c == 2 else model.w_dot_max) * t
     acc *= model.alpha_2 / t
     return acc, ok
 
@@ -416,3 +427,347 @@ def valid_chain_energies(problem, model, limit=200000):
         if len(chains) > limit:
             return None
     return energy, chains
+
+
+# ---------------------------------------------------------------------------------------------
+# the tube planner on a scenario (Table I)
+
+REASONS = ('accepted', 'outside_map', 'altitude', 'inside_building', 'no_los_ru_mt',
+           'no_los_bs_ru', 'snr_below_min', 'overlap')
+
+
+def energy_model(scenario):
+    """EnergyModel of a scenario: the energy module's (13)-(15) with its limits and weights."""
+    from risouav_planner import energy
+    lim, es = scenario.limits, scenario.energy
+    return EnergyModel(
+        segment_inputs=energy.segment_inputs,
+        speed_ok=lambda u: energy.speed_ok(u, lim),
+        accel_ok=lambda ua, ub, t: energy.accel_ok(ua, ub, t, lim),
+        step_energy=lambda ua, ub, t: energy.step_energy(ua, ub, t, es),
+        alpha_1=es.alpha_1, alpha_2=es.alpha_2, literal_sum=es.literal_sum,
+        v_dot_max=lim.v_dot_max, u_dot_max=lim.u_dot_max, w_dot_max=lim.w_dot_max)
+
+
+@dataclass
+class PoseCheck:
+    """Eq. (11) for N poses: reason code per pose, serving BS, SNR, LoS flags, eq. (19) cost."""
+
+    reason: np.ndarray          # (N,) int index into REASONS; 0 = all checks passed
+    bs_index: np.ndarray        # (N,) serving station (-1 when none has LoS on both links)
+    snr: np.ndarray             # (N,) linear SNR with the serving station (0 when none)
+    los_bs_ru: np.ndarray       # (N,) bool, for the serving (or best) station
+    los_ru_mt: np.ndarray       # (N,) bool
+    cost: np.ndarray            # (N,) eq. (19) |Delta_RUMT| |Delta_BSRU| (power-equivalent)
+
+    @property
+    def valid(self):
+        """Poses that pass every check of (11) (before the sphere overlap test)."""
+        return self.reason == 0
+
+
+def check_poses(scenario, positions, mt):
+    """
+    LoS (4)/(11), SNR >= SNR_min and clearance for N UAV positions against MT positions mt.
+
+    Each pose is served by the base station with the best SNR among those with LoS on both the
+    BS-RIS and the RIS-MT link (multi-BS extension: the paper has one station). Checks run
+    cheapest first and each pose records the first one it fails. mt: (3,) or (N, 3).
+    """
+    from risouav_planner import channel
+    p = np.asarray(positions, float).reshape(-1, 3)
+    n = len(p)
+    mt = np.broadcast_to(np.asarray(mt, float), (n, 3))
+    world, lim, ch = scenario.world, scenario.limits, scenario.channel
+    reason = np.zeros(n, dtype=int)
+    todo = np.ones(n, dtype=bool)
+
+    def fail(mask, code):
+        hit = todo & ~mask
+        reason[hit] = code
+        todo[hit] = False
+
+    fail(np.asarray(world.contains_xy(p), bool), 1)
+    fail((p[:, 2] >= lim.z_min) & (p[:, 2] <= lim.z_max), 2)
+    idx = np.flatnonzero(todo)
+    ok = np.ones(n, dtype=bool)
+    ok[idx] = ~np.asarray(world.inside(p[idx]), bool)
+    fail(ok, 3)
+    los_mt = np.zeros(n, dtype=bool)
+    idx = np.flatnonzero(todo)
+    los_mt[idx] = world.segments_clear(p[idx], mt[idx])
+    fail(los_mt, 4)
+    nb = len(scenario.base_stations)
+    snr_all = np.zeros((nb, n))
+    los_all = np.zeros((nb, n), dtype=bool)
+    idx = np.flatnonzero(todo)
+    pmax = max(b.tx_power_dbm for b in scenario.base_stations)
+    for b, bs in enumerate(scenario.base_stations):
+        if idx.size:
+            los_all[b, idx] = world.segments_clear(
+                np.broadcast_to(bs.position, (idx.size, 3)), p[idx])
+            sub = idx[los_all[b, idx]]
+            if sub.size:
+                snr_all[b, sub] = channel.snr_coherent(p[sub], mt[sub], bs.position,
+                                                       bs.tx_power_dbm, ch)
+    any_los = los_all.any(axis=0)
+    fail(any_los, 5)
+    masked = np.where(los_all, snr_all, -np.inf)
+    bs_index = np.where(any_los, np.argmax(masked, axis=0), -1)
+    snr = np.where(any_los, masked.max(axis=0), 0.0)
+    fail(snr >= 10.0 ** (ch.snr_min_db / 10.0), 6)
+    idx = np.flatnonzero(todo)
+    ok = np.ones(n, dtype=bool)
+    if idx.size:
+        ok[idx] = world.points_clear(p[idx], lim.clearance)
+    fail(ok, 3)
+    cost = np.full(n, np.inf)
+    for b, bs in enumerate(scenario.base_stations):
+        sel = bs_index == b
+        d1 = np.linalg.norm(p[sel] - mt[sel], axis=1)
+        d2 = np.linalg.norm(p[sel] - bs.position, axis=1)
+        cost[sel] = d1 * d2 * 10.0 ** ((pmax - bs.tx_power_dbm) / (10.0 * scenario.channel.gamma))
+    los_bs = los_all[np.maximum(bs_index, 0), np.arange(n)] & (bs_index >= 0)
+    return PoseCheck(reason, bs_index, snr, los_bs, los_mt, cost)
+
+
+@dataclass
+class CandidateSet:
+    """All draws at one route point R[k]: pose, why each rejected one was rejected, BS, SNR."""
+
+    k: int
+    positions: np.ndarray       # (D, 3) every drawn position
+    yaws: np.ndarray            # (D,)
+    reasons: List[str]          # (D,) 'accepted' or the first failed check
+    bs_ids: List[str]           # (D,) serving station ('' when none)
+    snr: np.ndarray             # (D,) linear
+    accepted: np.ndarray        # indices into the draws, in acceptance order (the Q[k, q])
+
+    def counts(self):
+        """Number of draws per reason."""
+        out = {}
+        for r in self.reasons:
+            out[r] = out.get(r, 0) + 1
+        return out
+
+
+@dataclass
+class TubePlan:
+    """
+    The tube path Phi of Table I row 13, with what Stage 2 and the nodes need.
+
+    Layer 0 is the UAV's start pose; layers 1..K are the chosen spheres S[k, q_k]. centres
+    (K+1, 3), yaws (K+1,), bs_ids (K+1,), snr (K+1,) linear, inputs U[k] (K, 4), times (K+1,)
+    on the route's schedule, energy (15) in the paper's units, energy_joules from the propulsion
+    model, valid_chains (aleph, exact), candidates per route point, runtime_s.
+    """
+
+    scenario_name: str
+    seed: Optional[int]
+    route: object
+    times: np.ndarray
+    centres: np.ndarray
+    radius: float
+    yaws: np.ndarray
+    bs_ids: List[str]
+    snr: np.ndarray
+    inputs: np.ndarray
+    energy: float
+    energy_joules: float
+    valid_chains: int
+    chain: np.ndarray
+    candidates: List[CandidateSet]
+    runtime_s: float
+    attempts: List[dict]
+    problem: ChainProblem = None
+    model: EnergyModel = None
+    slot_cache: dict = field(default_factory=dict)
+
+    @property
+    def num_segments(self):
+        """K."""
+        return len(self.centres) - 1
+
+
+def _sample_point(scenario, rng, k, mt, q_target, radius, max_draws, accepted_spheres,
+                  overlap):
+    """Table I rows 3-5 at route point R[k]: draw until Q_k are accepted or max_draws spent."""
+    pl, lim = scenario.planner, scenario.limits
+    centre = scenario.route.route_points[k]
+    pos_all, yaw_all, reasons, bs_ids, snr_all, accepted = [], [], [], [], [], []
+    mine = []
+    draws = 0
+    batch = max(4 * q_target, 32)
+    while len(accepted) < q_target and draws < max_draws:
+        n = min(batch, max_draws - draws)
+        ang = rng.uniform(-np.pi, np.pi, n)
+        rad = pl.max_offset * np.sqrt(rng.random(n))
+        z = rng.uniform(lim.z_min, lim.z_max, n)
+        yaw = rng.uniform(-np.pi, np.pi, n)
+        p = np.column_stack([centre[0] + rad * np.cos(ang), centre[1] + rad * np.sin(ang), z])
+        chk = check_poses(scenario, p, mt)
+        for i in range(n):
+            code = int(chk.reason[i])
+            if code == 0 and overlap != 'none':
+                others = mine if overlap == 'point' else accepted_spheres + mine
+                if others and np.min(np.linalg.norm(np.array(others) - p[i], axis=1)) \
+                        < 2 * radius:
+                    code = REASONS.index('overlap')
+            pos_all.append(p[i])
+            yaw_all.append(yaw[i])
+            reasons.append(REASONS[code])
+            b = int(chk.bs_index[i])
+            bs_ids.append(scenario.base_stations[b].id if b >= 0 else '')
+            snr_all.append(float(chk.snr[i]))
+            draws += 1
+            if code == 0:
+                accepted.append(len(pos_all) - 1)
+                mine.append(p[i])
+                if len(accepted) == q_target:
+                    break
+    return CandidateSet(k, np.array(pos_all).reshape(-1, 3), np.array(yaw_all), reasons,
+                        bs_ids, np.array(snr_all), np.array(accepted, dtype=int))
+
+
+def _collision_masks(scenario, problem, model):
+    """Table I 'valid direct path': swept-sphere (clearance) test of pairs within speed (1)."""
+    inputs = step_inputs(problem, model)
+    masks = []
+    for k, u in enumerate(inputs):
+        pa, _ = problem.layer(k)
+        pb, _ = problem.layer(k + 1)
+        ok = np.asarray(model.speed_ok(u), bool)
+        ia, ib = np.nonzero(ok)
+        if ia.size:
+            ok[ia, ib] = scenario.world.sweeps_clear(pa[ia], pb[ib], scenario.limits.clearance)
+        masks.append(ok)
+    return masks
+
+
+def _explain(scenario, problem, model, sol, cands):
+    """Say which segment, and which limit, leaves no valid chain."""
+    k = sol.dead_step
+    route = scenario.route
+    times = np.asarray(problem.segment_times)
+    inputs = step_inputs(problem, model)
+    u = inputs[k - 1]
+    ra, rb = route.route_points[k - 1], route.route_points[k]
+    where = (f'segment {k} (R[{k - 1}] = ({ra[0]:.0f}, {ra[1]:.0f}) -> R[{k}] = '
+             f'({rb[0]:.0f}, {rb[1]:.0f}), T[{k}] = {times[k - 1]:g} s)')
+    lim = scenario.limits
+    if k >= 2:
+        reach_i = sol.reachable[k - 2].any(axis=0)
+    else:
+        reach_i = np.ones(1, dtype=bool)
+    u_r = u[reach_i]
+    speed = np.asarray(model.speed_ok(u_r), bool)
+    coll = np.asarray(problem.edge_ok[k - 1], bool)[reach_i] if problem.edge_ok else None
+    n_pairs = u_r.shape[0] * u_r.shape[1]
+    if not speed.any():
+        vh = np.hypot(u_r[..., 0], u_r[..., 1]).min()
+        vz = np.abs(u_r[..., 2]).min()
+        return (f'{where}: none of the {n_pairs} candidate pairs is within the speed limits '
+                f'(1): the slowest needs {vh:.1f} m/s horizontally (V_max = {lim.v_max:g}) and '
+                f'{vz:.1f} m/s vertically (U_max = {lim.u_max:g})')
+    if coll is not None and not (coll & speed).any():
+        return (f'{where}: the {int(speed.sum())} candidate pairs within the speed limits all '
+                f'collide with a building (clearance {lim.clearance:g} m)')
+    if k == 1:
+        return (f'{where}: no first step from hover at the start pose respects the '
+                f'acceleration limits (14) (v_dot_max = {lim.v_dot_max:g} m/s^2, u_dot_max = '
+                f'{lim.u_dot_max:g} m/s^2, w_dot_max = {lim.w_dot_max:g} rad/s^2)')
+    return (f'{where}: the flyable pairs exist but none continues a valid chain from segment '
+            f'{k - 1} within the acceleration limits (14) at R[{k - 1}] (v_dot_max = '
+            f'{lim.v_dot_max:g} m/s^2, u_dot_max = {lim.u_dot_max:g} m/s^2, w_dot_max = '
+            f'{lim.w_dot_max:g} rad/s^2)')
+
+
+def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries=0,
+              overlap='all', grow=2.0, shrink=0.75):
+    """
+    Stage 1, Table I: the energy-efficient, LoS-secured tube path.
+
+    route: the ambulance's MapRoute (default scenario.route); rng: the run's numpy Generator
+    (default seeded with scenario.planner.seed); start: (position (3,), yaw) of the UAV
+    (default the scenario's start pose), the fixed layer 0; progress: callable(str) for status
+    lines. Rows 3-5: draw poses around each R[k] until Q_k pass (11) and their spheres of
+    radius r do not overlap an accepted sphere (overlap='all' as in the paper, 'point' only
+    within the same route point, 'none'). Rows 6-12: the exact DP (solve_chains) instead of the
+    paper's enumeration, same optimum. On failure, with retries=N, retry up to N times with
+    grow x the samples and draws and shrink x the radius; then raise RisouavError naming the
+    route point or segment and the constraint that leaves no valid chain.
+    """
+    from dataclasses import replace
+    from risouav_planner import energy
+    t0 = time.perf_counter()
+    if route is not None:
+        scenario = replace(scenario, route=route)
+    route = scenario.route
+    if rng is None:
+        rng = np.random.default_rng(scenario.planner.seed)
+    if start is None:
+        start = (scenario.uav_start, scenario.uav_start_yaw)
+    start_pos = np.asarray(start[0], float).reshape(3)
+    start_yaw = float(start[1])
+    say = progress or (lambda msg: None)
+    model = energy_model(scenario)
+    k_steps = len(route.segment_times)
+    q, draws, radius = (scenario.planner.samples_per_point, scenario.planner.max_draws,
+                        scenario.planner.sphere_radius)
+    attempts = []
+    message = ''
+    for attempt in range(retries + 1):
+        attempts.append({'samples_per_point': q, 'max_draws': draws, 'sphere_radius': radius})
+        cands, spheres = [], []
+        message = ''
+        for k in range(1, k_steps + 1):
+            mt = scenario.mt_position(route.times[k])
+            cs = _sample_point(scenario, rng, k, mt, q, radius, draws, spheres, overlap)
+            cands.append(cs)
+            spheres.extend(cs.positions[cs.accepted].tolist())
+            say(f'stage 1: R[{k}] {len(cs.accepted)}/{q} candidates '
+                f'({len(cs.reasons)} draws)')
+            if len(cs.accepted) == 0:
+                counts = ', '.join(f'{r} {c}' for r, c in sorted(cs.counts().items()))
+                rp = route.route_points[k]
+                message = (f'route point R[{k}] = ({rp[0]:.0f}, {rp[1]:.0f}): no candidate '
+                           f'passed the LoS/SNR/clearance checks of (11) and the sphere '
+                           f'overlap test in {len(cs.reasons)} draws ({counts})')
+                break
+        if not message:
+            problem = ChainProblem(
+                start_pos, start_yaw, [c.positions[c.accepted] for c in cands],
+                [c.yaws[c.accepted] for c in cands], np.asarray(route.segment_times, float))
+            problem.edge_ok = _collision_masks(scenario, problem, model)
+            say('stage 1: dynamic programme over candidate pairs')
+            sol = solve_chains(problem, model)
+            if sol.feasible:
+                break
+            message = _explain(scenario, problem, model, sol, cands)
+        if attempt < retries:
+            say(f'stage 1: no valid chain ({message}); retrying')
+            q, draws, radius = int(math.ceil(q * grow)), int(math.ceil(draws * grow)), \
+                radius * shrink
+    else:
+        if retries:
+            message += (f' (after {retries + 1} attempts, last with Q_k = {q}, '
+                        f'r = {radius:g} m)')
+        raise RisouavError(message + '; more samples (planner.samples_per_point, '
+                           'planner.max_draws) or a smaller planner.sphere_radius may help',
+                           f'stage 1 on {scenario.name}')
+    chosen = [cands[k].accepted[sol.chain[k]] for k in range(k_steps)]
+    centres = np.vstack([start_pos[None]] + [cands[k].positions[chosen[k]][None]
+                                             for k in range(k_steps)])
+    yaws = np.array([start_yaw] + [cands[k].yaws[chosen[k]] for k in range(k_steps)])
+    chk0 = check_poses(scenario, start_pos[None], scenario.mt_position(0.0))
+    b0 = int(chk0.bs_index[0])
+    bs_ids = [scenario.base_stations[b0].id if b0 >= 0 else ''] + [
+        cands[k].bs_ids[chosen[k]] for k in range(k_steps)]
+    snr = np.array([float(chk0.snr[0])] + [cands[k].snr[chosen[k]] for k in range(k_steps)])
+    joules = float(energy.propulsion_energy(centres, route.times))
+    return TubePlan(
+        scenario_name=scenario.name, seed=scenario.planner.seed, route=route,
+        times=np.asarray(route.times, float), centres=centres, radius=radius, yaws=yaws,
+        bs_ids=bs_ids, snr=snr, inputs=sol.inputs, energy=sol.energy, energy_joules=joules,
+        valid_chains=sol.valid_chains, chain=sol.chain, candidates=cands,
+        runtime_s=time.perf_counter() - t0, attempts=attempts, problem=problem, model=model)

@@ -23,10 +23,7 @@ Departures from the paper, and why:
 - Heading from consecutive positions, as in the paper (Sec. III-B, Stage 2).
 """
 
-from dataclasses import dataclass, field
 import math
-import time
-from typing import List, Optional
 
 import numpy as np
 

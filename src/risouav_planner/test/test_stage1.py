@@ -13,7 +13,8 @@ def _wrap(a):
 
 
 def _paper_model(alpha_1=1.0, alpha_2=0.5, literal_sum=False, v_max=12.0, u_max=8.0,
-                 w_max=np.pi / 6, v_dot_max=3.0, u_dot_max=2.0, w_dot_max=0.5, from_hover=True):
+                 w_max=np.pi / 6, v_dot_max=3.0, u_dot_max=2.0, w_dot_max=0.5, from_hover=True,
+                 accel_literal=False):
     """An independent statement of (13), (1), (14), (15), written from the paper."""
     def segment_inputs(pa, ya, pb, yb, t):
         d = (np.asarray(pb) - np.asarray(pa)) / t
@@ -27,7 +28,10 @@ def _paper_model(alpha_1=1.0, alpha_2=0.5, literal_sum=False, v_max=12.0, u_max=
 
     def accel_ok(ua, ub, t):
         ua, ub = np.broadcast_arrays(ua, ub)
-        dv = np.abs(np.hypot(ub[..., 0], ub[..., 1]) - np.hypot(ua[..., 0], ua[..., 1]))
+        if accel_literal:
+            dv = np.abs(np.hypot(ub[..., 0], ub[..., 1]) - np.hypot(ua[..., 0], ua[..., 1]))
+        else:
+            dv = np.hypot(ub[..., 0] - ua[..., 0], ub[..., 1] - ua[..., 1])
         return ((dv <= v_dot_max * t) & (np.abs(ub[..., 2] - ua[..., 2]) <= u_dot_max * t)
                 & (np.abs(ub[..., 3] - ua[..., 3]) <= w_dot_max * t))
 
@@ -39,7 +43,8 @@ def _paper_model(alpha_1=1.0, alpha_2=0.5, literal_sum=False, v_max=12.0, u_max=
         return e1 + alpha_2 * np.abs(ub - ua).sum(axis=-1) / t
 
     return stage1.EnergyModel(segment_inputs, speed_ok, accel_ok, step_energy, alpha_1, alpha_2,
-                              literal_sum, v_dot_max, u_dot_max, w_dot_max, from_hover)
+                              literal_sum, v_dot_max, u_dot_max, w_dot_max, from_hover,
+                              accel_literal)
 
 
 def _random_problem(rng, k_steps, q_max, collide=0.15):
@@ -64,7 +69,8 @@ def _random_model(rng):
         literal_sum=bool(rng.random() < 0.3),
         v_max=rng.uniform(8, 20), u_max=rng.uniform(4, 12), w_max=rng.uniform(0.3, 1.5),
         v_dot_max=rng.uniform(0.5, 4), u_dot_max=rng.uniform(0.5, 4),
-        w_dot_max=rng.uniform(0.05, 0.6), from_hover=bool(rng.random() < 0.8))
+        w_dot_max=rng.uniform(0.05, 0.6), from_hover=bool(rng.random() < 0.8),
+        accel_literal=bool(rng.random() < 0.3))
 
 
 @pytest.mark.parametrize('seed', range(60))
@@ -139,3 +145,23 @@ def test_dead_step_reports_speed_and_acceleration():
     problem = _random_problem(rng, 4, 4, collide=0.0)
     sol = stage1.solve_chains(problem, _paper_model(v_dot_max=1e-3, w_max=10))
     assert not sol.feasible and sol.dead_reason == 'accel'
+
+
+@pytest.mark.parametrize('seed', range(20))
+def test_dp_equals_brute_force_with_the_energy_module(seed):
+    """The DP's vectorised kernel agrees with risouav_planner.energy's (13)-(15)."""
+    from types import SimpleNamespace
+    rng = np.random.default_rng(5000 + seed)
+    lim = SimpleNamespace(v_max=rng.uniform(8, 20), u_max=rng.uniform(4, 12),
+                          w_max=rng.uniform(0.3, 1.5), v_dot_max=rng.uniform(0.5, 4),
+                          u_dot_max=rng.uniform(0.5, 4), w_dot_max=rng.uniform(0.05, 0.6))
+    es = SimpleNamespace(alpha_1=rng.uniform(0.1, 2), alpha_2=rng.uniform(0.1, 2),
+                         literal_sum=bool(seed % 3 == 0))
+    scenario = SimpleNamespace(limits=lim, energy=es)
+    model = stage1.energy_model(scenario)
+    problem = _random_problem(rng, int(rng.integers(2, 6)), 5)
+    sol = stage1.solve_chains(problem, model)
+    best, _, count = stage1.brute_force_chains(problem, model)
+    assert sol.valid_chains == count
+    if count:
+        assert math.isclose(sol.energy, best, rel_tol=1e-9, abs_tol=1e-9)
