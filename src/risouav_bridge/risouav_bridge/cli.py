@@ -18,6 +18,8 @@ def main(argv=None):
 # command -> (module, function taking argv); commands register here as they are built.
 COMMANDS = {
     'demo': ('risouav_bridge.demo', 'main'),
+    'log': ('risouav_bridge.log_tools', 'main'),
+    'replay': ('risouav_bridge.replay', 'main'),
     'launch': ('risouav_bridge.launcher', 'main'),
 }
 

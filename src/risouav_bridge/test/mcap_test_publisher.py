@@ -4,7 +4,7 @@ Test publisher for the recorder tests: known counts of several types, latched on
 Run as a process: `python mcap_test_publisher.py COUNT`. It publishes the latched topics at
 once (before any recorder exists), waits until every volatile publisher is matched by a
 subscription, publishes COUNT messages on each volatile topic, waits for them to be
-acknowledged, prints 'published' and keeps running (so latched data stays available) until
+acknowledged, prints 'all published' and keeps running (so latched data stays available) until
 killed.
 """
 
@@ -79,7 +79,7 @@ def main(argv):
             time.sleep(0.005)
     for pub in pubs.values():
         pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
-    print('published', flush=True)
+    print('all published', flush=True)
     while True:
         time.sleep(1.0)
 

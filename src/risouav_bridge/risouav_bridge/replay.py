@@ -1,0 +1,189 @@
+"""
+`risouav replay FILE.mcap`: publish a recorded log as serialized bytes with its QoS and timing.
+
+Each topic is offered the QoS recorded in its `offered_qos_profiles` (rosbag2's
+adapt_offer_to_recorded_offers: the recorded profile when all publishers agreed, else the
+default), so latched topics stay latched. Departure from rosbag2: volatile topics get a
+history depth of at least 1000, so a fast replay into a slow subscriber does not overwrite
+unacknowledged reliable samples; transient_local topics keep their recorded depth, so late
+joiners get exactly what they got from the original publisher. A damaged or truncated file is
+replayed up to the damage, then the error (with its byte offset) is printed and the exit code
+is 2.
+"""
+
+import argparse
+import sys
+import threading
+import time
+
+from risouav_bridge.mcap_io import read_log
+from risouav_bridge.mcap_schema import default_qos
+from risouav_planner.errors import RisouavError
+
+_COMPAT_KEYS = ('reliability', 'durability', 'deadline', 'liveliness',
+                'liveliness_lease_duration')
+
+
+def replay_qos(offers):
+    """Pick the QoS dict to offer on replay from the recorded offers of a topic."""
+    if offers and all(all(o[k] == offers[0][k] for k in _COMPAT_KEYS) for o in offers):
+        qos = dict(offers[0])
+    else:
+        qos = default_qos()
+    if qos['durability'] != 'transient_local':
+        qos['history'] = 'keep_last'
+        qos['depth'] = max(int(qos['depth']), 1000)
+    elif qos['history'] != 'keep_last':
+        qos['history'] = 'keep_last'
+        qos['depth'] = max(int(qos['depth']), 1)
+    return qos
+
+
+def parse_remaps(items):
+    """['a:=b', ...] -> {'/a': '/b'} (names made absolute)."""
+    out = {}
+    for item in items or []:
+        if ':=' not in item:
+            raise RisouavError(f'remap {item!r} is not FROM:=TO', '--remap')
+        src, dst = item.split(':=', 1)
+        out['/' + src.lstrip('/')] = '/' + dst.lstrip('/')
+    return out
+
+
+def select(records, start, duration):
+    """Records sorted by receive time, within [first + start, first + start + duration)."""
+    records = sorted(records, key=lambda r: r.log_time)
+    if not records:
+        return records, 0
+    t0 = records[0].log_time + int(start * 1e9)
+    t1 = t0 + int(duration * 1e9) if duration > 0 else None
+    return [r for r in records if r.log_time >= t0 and (t1 is None or r.log_time < t1)], t0
+
+
+def _to_rclpy_qos(qos):
+    from rclpy.duration import Duration
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                           ReliabilityPolicy)
+
+    def dur(d):
+        ns = int(d['sec']) * 1_000_000_000 + int(d['nsec'])
+        return Duration(nanoseconds=0 if ns >= 9223372036854775807 else ns)
+
+    def policy(enum, name):
+        return getattr(enum, str(name).upper(), enum.SYSTEM_DEFAULT)
+    return QoSProfile(
+        history=policy(HistoryPolicy, qos['history']), depth=int(qos['depth']),
+        reliability=policy(ReliabilityPolicy, qos['reliability']),
+        durability=policy(DurabilityPolicy, qos['durability']),
+        deadline=dur(qos['deadline']), lifespan=dur(qos['lifespan']),
+        liveliness=policy(LivelinessPolicy, qos['liveliness']),
+        liveliness_lease_duration=dur(qos['liveliness_lease_duration']))
+
+
+def _import_type(type_name):
+    package, namespace, name = type_name.split('/')
+    return getattr(__import__(f'{package}.{namespace}', fromlist=[name]), name)
+
+
+def main(argv):
+    """Replay a recorded log; returns the exit code."""
+    parser = argparse.ArgumentParser(prog='risouav replay', description=__doc__.split('\n')[1])
+    parser.add_argument('file', help='MCAP file or rosbag2 bag directory')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--start', type=float, default=0.0,
+                        help='start this many seconds after the first message')
+    parser.add_argument('--duration', type=float, default=0.0,
+                        help='replay only this many seconds (0: to the end)')
+    parser.add_argument('--topics', nargs='+', default=None, help='only these topics')
+    parser.add_argument('--remap', nargs='+', default=None, metavar='FROM:=TO',
+                        help='publish topic FROM as TO')
+    parser.add_argument('--loop', action='store_true', help='start over at the end')
+    parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0,
+                        metavar='HZ', help='publish /clock with the recorded time (40 Hz)')
+    parser.add_argument('--delay', type=float, default=0.0,
+                        help='seconds to wait after creating the publishers')
+    parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='SEC',
+                        help='wait up to SEC for every publisher to be matched')
+    ns = parser.parse_args(argv)
+    if ns.rate <= 0:
+        parser.error('--rate must be > 0')
+    try:
+        remaps = parse_remaps(ns.remap)
+        topics = ['/' + t.lstrip('/') for t in ns.topics] if ns.topics else None
+        log = read_log(ns.file, topics)
+    except RisouavError as exc:
+        print(f'risouav replay: {exc}', file=sys.stderr)
+        return 2
+    for problem in log.problems:
+        print(f'risouav replay: warning: {problem}; replaying what precedes it',
+              file=sys.stderr, flush=True)
+    records, t0 = select(log.records, ns.start, ns.duration)
+    print(f'risouav replay: {len(records)} messages on {len(log.channels)} topics',
+          flush=True)
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rosgraph_msgs.msg import Clock
+    rclpy.init()
+    node = rclpy.create_node('risouav_replay')
+    pubs = {}
+    code = 0
+    try:
+        for topic, info in log.channels.items():
+            qos = _to_rclpy_qos(replay_qos(info.offered_qos))
+            pubs[topic] = node.create_publisher(_import_type(info.type_name),
+                                                remaps.get(topic, topic), qos)
+        clock_pub = node.create_publisher(Clock, '/clock', 10) if ns.clock > 0 else None
+        if ns.wait_for_subscribers > 0:
+            deadline = time.monotonic() + ns.wait_for_subscribers
+            while time.monotonic() < deadline and not all(
+                    p.get_subscription_count() > 0 for p in pubs.values()):
+                time.sleep(0.05)
+        if ns.delay > 0:
+            time.sleep(ns.delay)
+        stop = threading.Event()
+        while True:
+            _play(records, t0, ns.rate, pubs, clock_pub, ns.clock, stop)
+            if not ns.loop or not records:
+                break
+        for pub in pubs.values():
+            pub.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
+        print(f'risouav replay: published {len(records)} messages', flush=True)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    for problem in log.problems:
+        print(f'risouav replay: error: {problem}', file=sys.stderr, flush=True)
+        code = 2
+    return code
+
+
+def _play(records, t0, rate, pubs, clock_pub, clock_hz, stop):
+    """Publish records at their recorded spacing divided by rate, /clock in between."""
+    from rosgraph_msgs.msg import Clock
+    wall0 = time.monotonic()
+    period = 1.0 / clock_hz if clock_hz > 0 else None
+    next_clock = wall0
+
+    def publish_clock(now):
+        recorded = t0 + int((now - wall0) * rate * 1e9)
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(recorded, 1_000_000_000)
+        clock_pub.publish(msg)
+
+    for rec in records:
+        target = wall0 + (rec.log_time - t0) / 1e9 / rate
+        while True:
+            now = time.monotonic()
+            if clock_pub is not None and now >= next_clock:
+                publish_clock(now)
+                next_clock += period
+            if now >= target:
+                break
+            wait = target - now
+            if clock_pub is not None:
+                wait = min(wait, max(next_clock - now, 0.0))
+            time.sleep(wait)
+        pubs[rec.channel.topic].publish(rec.data)
