@@ -1,0 +1,366 @@
+"""
+Scenarios: one directory under maps/ with a scenario.yaml naming everything a mission needs.
+
+The file gives, in a local ENU frame in metres: the buildings (GeoJSON footprints with a
+``height`` and/or mesh files), base stations, the ambulance route R[k] with segment times T[k]
+(eq. (13)), the UAV start pose, the UAV limits of eqs. (1) and (14), the Stage 1/2 planner
+settings, the channel settings of eqs. (5)-(9) and the energy weights of eq. (15).
+
+Loading validates everything and raises RisouavError naming the file, the field and what was
+expected: unknown keys (typos), missing keys, NaN/inf, non-positive T[k], fewer than two route
+points, Z_min >= Z_max, an empty or unreadable map, a route point, base station or UAV start
+inside a building.
+
+W_max: the paper gives W_max = pi/6 rad per slot. We read "slot" as a Stage 2 slot, whose mean
+duration is sum_k T[k] / (K E), so ``w_max_per_slot`` in the file becomes
+w_max = w_max_per_slot * K * E / sum_k T[k] rad/s (UavLimits.w_max). A file may instead give
+``w_max`` directly in rad/s (exactly one of the two).
+"""
+
+from dataclasses import dataclass, field
+import math
+import pathlib
+
+import numpy as np
+import yaml
+
+from risouav_planner.errors import RisouavError
+from risouav_planner.route import make_route, MapRoute
+from risouav_planner.world import World
+
+
+@dataclass(frozen=True)
+class BaseStation:
+    """A base station n: id, position p_n^BS (3,) in ENU metres, transmit power in dBm."""
+
+    id: str
+    position: np.ndarray
+    tx_power_dbm: float
+
+
+@dataclass(frozen=True)
+class UavLimits:
+    """Limits of eqs. (1) and (14) in SI units (w in rad/s) plus the UAV clearance radius."""
+
+    v_max: float
+    u_max: float
+    w_max: float
+    v_dot_max: float
+    u_dot_max: float
+    w_dot_max: float
+    z_min: float
+    z_max: float
+    clearance: float
+    w_max_per_slot: float = float('nan')   # the paper's rad/slot value when the file gave it
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Stage 1 (Q_k, r, offset, max_draws) and Stage 2 (E, B) settings and the run's seed."""
+
+    samples_per_point: int
+    sphere_radius: float
+    max_offset: float
+    slots_per_segment: int
+    samples_per_slot: int
+    seed: int
+    max_draws: int
+
+
+@dataclass(frozen=True)
+class ChannelSettings:
+    """Channel of eqs. (5)-(9): powers in dBm, rho in dB (linear gain 10^(rho/10)), SI units."""
+
+    p_bs_dbm: float
+    noise_dbm: float
+    rho_db: float
+    gamma: float
+    wavelength: float
+    element_spacing: float
+    num_elements: int
+    snr_min_db: float
+    heading_model: str = 'geometric'
+
+
+@dataclass(frozen=True)
+class EnergySettings:
+    """Weights of eq. (15); literal_sum=True keeps the paper's v_x + v_y (no absolute values)."""
+
+    alpha_1: float
+    alpha_2: float
+    literal_sum: bool = False
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a mission needs, loaded and validated from one scenario.yaml."""
+
+    name: str
+    directory: pathlib.Path
+    world: World
+    base_stations: list
+    route: MapRoute
+    uav_start: np.ndarray
+    uav_start_yaw: float
+    limits: UavLimits
+    planner: PlannerSettings
+    channel: ChannelSettings
+    energy: EnergySettings
+    mt_height: float = 1.5
+    description: str = ''
+    extra: dict = field(default_factory=dict)
+
+    def mt_position(self, t):
+        """Ambulance antenna position (..., 3) at schedule time t: route xy, z = mt_height."""
+        xy = self.route.position_at(t)
+        z = np.full(xy.shape[:-1] + (1,), self.mt_height)
+        return np.concatenate([xy, z], axis=-1)
+
+    @property
+    def route_points_3d(self):
+        """Route points R[k] (K+1, 3) at the ambulance antenna height."""
+        r = self.route.route_points
+        return np.column_stack([r, np.full(len(r), self.mt_height)])
+
+
+# ------------------------------------------------------------------------------ schema
+_REQ, _OPT = True, False
+_SCHEMA = {
+    'name': _REQ, 'description': _OPT,
+    'map': {'buildings': _OPT, 'meshes': _OPT, 'bounds': _REQ},
+    'base_stations': _REQ,
+    'route': {'id': _OPT, 'points': _REQ, 'segment_times': _REQ, 'mt_height': _OPT},
+    'uav': {'start': _REQ, 'start_yaw': _REQ},
+    'limits': {'v_max': _REQ, 'u_max': _REQ, 'w_max': _OPT, 'w_max_per_slot': _OPT,
+               'v_dot_max': _REQ, 'u_dot_max': _REQ, 'w_dot_max': _REQ, 'z_min': _REQ,
+               'z_max': _REQ, 'clearance': _REQ},
+    'planner': {'samples_per_point': _REQ, 'sphere_radius': _REQ, 'max_offset': _REQ,
+                'slots_per_segment': _REQ, 'samples_per_slot': _REQ, 'seed': _REQ,
+                'max_draws': _REQ},
+    'channel': {'p_bs_dbm': _REQ, 'noise_dbm': _REQ, 'rho_db': _REQ, 'gamma': _REQ,
+                'wavelength': _REQ, 'element_spacing': _REQ, 'num_elements': _REQ,
+                'snr_min_db': _REQ, 'heading_model': _OPT},
+    'energy': {'alpha_1': _REQ, 'alpha_2': _REQ, 'literal_sum': _OPT},
+}
+_BS_KEYS = {'id': _REQ, 'position': _REQ, 'tx_power_dbm': _OPT}
+
+
+class _Reader:
+    """Typed field access that names file and field in every error."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def fail(self, fld, expected, got=None):
+        msg = f'{fld}: expected {expected}'
+        if got is not None:
+            msg += f', got {got!r}'
+        raise RisouavError(msg, self.path)
+
+    def keys(self, mapping, schema, prefix):
+        if not isinstance(mapping, dict):
+            self.fail(prefix or '(top level)', 'a mapping of keys', mapping)
+        for k in mapping:
+            if k not in schema:
+                known = ', '.join(sorted(schema))
+                self.fail(f'{prefix}{k}', f'a known key (unknown key; known: {known})')
+        for k, req in schema.items():
+            if req is _REQ and k not in mapping:
+                self.fail(f'{prefix}{k}', 'this key (missing)')
+
+    def number(self, d, key, prefix, positive=False, nonneg=False):
+        v = d[key]
+        fld = prefix + key
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(fld, 'a number', v)
+        v = float(v)
+        if not math.isfinite(v):
+            self.fail(fld, 'a finite number', v)
+        if positive and v <= 0:
+            self.fail(fld, 'a positive number', v)
+        if nonneg and v < 0:
+            self.fail(fld, 'a non-negative number', v)
+        return v
+
+    def integer(self, d, key, prefix, minimum=1):
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+            self.fail(prefix + key, f'an integer >= {minimum}', v)
+        return int(v)
+
+    def vector(self, v, n, fld):
+        if not isinstance(v, (list, tuple)) or len(v) != n or any(
+                isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
+            self.fail(fld, f'a list of {n} numbers', v)
+        arr = np.asarray(v, dtype=float)
+        if not np.isfinite(arr).all():
+            self.fail(fld, f'a list of {n} finite numbers', v)
+        return arr
+
+
+def load_scenario(path):
+    """
+    Load and validate a scenario (a directory holding scenario.yaml, or the yaml file).
+
+    Raises RisouavError naming the file, the field and what was expected on any problem.
+    """
+    path = pathlib.Path(path)
+    yml = path / 'scenario.yaml' if path.is_dir() else path
+    rd = _Reader(yml)
+    try:
+        text = yml.read_text()
+    except OSError as exc:
+        raise RisouavError(f'cannot read the scenario file ({exc.strerror})', str(yml))
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise RisouavError(f'not valid YAML ({exc})', str(yml))
+    if doc is None:
+        raise RisouavError('the scenario file is empty', str(yml))
+    rd.keys(doc, _SCHEMA, '')
+    for sect, schema in _SCHEMA.items():
+        if isinstance(schema, dict) and sect in doc:
+            rd.keys(doc[sect], schema, f'{sect}.')
+    directory = yml.parent
+
+    # --- map
+    m = doc['map']
+    if not isinstance(m['bounds'], list) or len(m['bounds']) != 2:
+        rd.fail('map.bounds', '[[xmin, ymin], [xmax, ymax]]', m['bounds'])
+    blo = rd.vector(m['bounds'][0], 2, 'map.bounds[0]')
+    bhi = rd.vector(m['bounds'][1], 2, 'map.bounds[1]')
+    if not (bhi > blo).all():
+        rd.fail('map.bounds', 'xmax > xmin and ymax > ymin', m['bounds'])
+    geojson = m.get('buildings')
+    meshes = m.get('meshes') or []
+    if geojson is None and not meshes:
+        rd.fail('map', 'at least one of map.buildings (GeoJSON) or map.meshes (mesh files)')
+    if geojson is not None and not isinstance(geojson, str):
+        rd.fail('map.buildings', 'a GeoJSON file name', geojson)
+    if not isinstance(meshes, list) or not all(isinstance(x, str) for x in meshes):
+        rd.fail('map.meshes', 'a list of mesh file names', meshes)
+    world = World.from_files(
+        geojson=directory / geojson if geojson is not None else None,
+        meshes=[directory / x for x in meshes], bounds_xy=(blo, bhi),
+        where=f'{yml}: map')
+
+    # --- channel and energy
+    c = doc['channel']
+    p = 'channel.'
+    model = c.get('heading_model', 'geometric')
+    if model not in ('geometric', 'paper'):
+        rd.fail('channel.heading_model', "'geometric' or 'paper'", model)
+    channel = ChannelSettings(
+        p_bs_dbm=rd.number(c, 'p_bs_dbm', p), noise_dbm=rd.number(c, 'noise_dbm', p),
+        rho_db=rd.number(c, 'rho_db', p), gamma=rd.number(c, 'gamma', p, positive=True),
+        wavelength=rd.number(c, 'wavelength', p, positive=True),
+        element_spacing=rd.number(c, 'element_spacing', p, positive=True),
+        num_elements=rd.integer(c, 'num_elements', p),
+        snr_min_db=rd.number(c, 'snr_min_db', p), heading_model=model)
+    e = doc['energy']
+    lit = e.get('literal_sum', False)
+    if not isinstance(lit, bool):
+        rd.fail('energy.literal_sum', 'true or false', lit)
+    energy = EnergySettings(alpha_1=rd.number(e, 'alpha_1', 'energy.', positive=True),
+                            alpha_2=rd.number(e, 'alpha_2', 'energy.', positive=True),
+                            literal_sum=lit)
+
+    # --- planner
+    q = doc['planner']
+    p = 'planner.'
+    seed = q['seed']
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        rd.fail('planner.seed', 'a non-negative integer', seed)
+    planner = PlannerSettings(
+        samples_per_point=rd.integer(q, 'samples_per_point', p),
+        sphere_radius=rd.number(q, 'sphere_radius', p, positive=True),
+        max_offset=rd.number(q, 'max_offset', p, nonneg=True),
+        slots_per_segment=rd.integer(q, 'slots_per_segment', p),
+        samples_per_slot=rd.integer(q, 'samples_per_slot', p),
+        seed=int(seed), max_draws=rd.integer(q, 'max_draws', p))
+
+    # --- route (make_route checks counts, finiteness and T[k] > 0)
+    r = doc['route']
+    pts = r['points']
+    if not isinstance(pts, list) or len(pts) < 2:
+        rd.fail('route.points', 'a list of at least two [x, y] route points', pts)
+    pts = np.array([rd.vector(v, 2, f'route.points[{i}]') for i, v in enumerate(pts)])
+    times = r['segment_times']
+    if not isinstance(times, list):
+        rd.fail('route.segment_times', 'a list of segment times T[k] in seconds', times)
+    for i, t in enumerate(times):
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) \
+                or t <= 0:
+            rd.fail(f'route.segment_times[{i}]',
+                    f'T[{i + 1}] as a positive finite number of seconds', t)
+    route = make_route(pts, times, r.get('id', doc['name']), where=f'{yml}: route')
+    mt_height = rd.number(r, 'mt_height', 'route.', nonneg=True) if 'mt_height' in r else 1.5
+    ground = np.column_stack([pts, np.full(len(pts), mt_height)])
+    inside = world.inside(ground)
+    for k in np.flatnonzero(inside):
+        rd.fail(f'route.points[{k}]', 'a route point on a street, outside every building',
+                pts[k].tolist())
+    for k in np.flatnonzero(~world.contains_xy(pts)):
+        rd.fail(f'route.points[{k}]', 'a point inside map.bounds', pts[k].tolist())
+
+    # --- limits
+    lm = doc['limits']
+    p = 'limits.'
+    z_min = rd.number(lm, 'z_min', p)
+    z_max = rd.number(lm, 'z_max', p)
+    if not z_min < z_max:
+        rd.fail('limits.z_min', f'Z_min < Z_max (z_max = {z_max})', z_min)
+    if ('w_max' in lm) == ('w_max_per_slot' in lm):
+        rd.fail('limits.w_max', 'exactly one of w_max (rad/s) or w_max_per_slot (rad/slot)')
+    k_segments = len(route.segment_times)
+    slot = route.duration / (k_segments * planner.slots_per_segment)
+    if 'w_max' in lm:
+        w_max = rd.number(lm, 'w_max', p, positive=True)
+        w_slot = float('nan')
+    else:
+        w_slot = rd.number(lm, 'w_max_per_slot', p, positive=True)
+        w_max = w_slot / slot
+    limits = UavLimits(
+        v_max=rd.number(lm, 'v_max', p, positive=True),
+        u_max=rd.number(lm, 'u_max', p, positive=True), w_max=w_max,
+        v_dot_max=rd.number(lm, 'v_dot_max', p, positive=True),
+        u_dot_max=rd.number(lm, 'u_dot_max', p, positive=True),
+        w_dot_max=rd.number(lm, 'w_dot_max', p, positive=True),
+        z_min=z_min, z_max=z_max, clearance=rd.number(lm, 'clearance', p, nonneg=True),
+        w_max_per_slot=w_slot)
+
+    # --- base stations
+    bss = doc['base_stations']
+    if not isinstance(bss, list) or not bss:
+        rd.fail('base_stations', 'a non-empty list of base stations')
+    stations, seen = [], set()
+    for i, b in enumerate(bss):
+        pre = f'base_stations[{i}].'
+        rd.keys(b, _BS_KEYS, pre)
+        bid = str(b['id'])
+        if bid in seen:
+            rd.fail(pre + 'id', 'a unique id', bid)
+        seen.add(bid)
+        pos = rd.vector(b['position'], 3, pre + 'position')
+        if world.inside(pos)[0]:
+            rd.fail(pre + 'position', 'a base station outside every building (on a mast '
+                    'above the roof, say)', pos.tolist())
+        txp = rd.number(b, 'tx_power_dbm', pre) if 'tx_power_dbm' in b else channel.p_bs_dbm
+        stations.append(BaseStation(bid, pos, txp))
+
+    # --- UAV start
+    u = doc['uav']
+    start = rd.vector(u['start'], 3, 'uav.start')
+    yaw = rd.number(u, 'start_yaw', 'uav.')
+    if not world.points_clear(start, limits.clearance)[0]:
+        rd.fail('uav.start', f'a start position outside every building and more than the '
+                f'clearance {limits.clearance} m from all', start.tolist())
+
+    name = doc['name']
+    if not isinstance(name, str) or not name:
+        rd.fail('name', 'a non-empty string', name)
+    desc = doc.get('description', '')
+    return Scenario(
+        name=name, directory=directory, world=world, base_stations=stations, route=route,
+        uav_start=start, uav_start_yaw=yaw, limits=limits, planner=planner, channel=channel,
+        energy=energy, mt_height=mt_height, description=str(desc or ''))

@@ -1,0 +1,516 @@
+"""
+Collision world of a city map: LoS of eq. (4), UAV clearance and swept-sphere checks.
+
+Buildings are closed solids (a point on a wall, edge or corner is *inside*): a segment that
+touches a building anywhere, even only grazing a corner or ending on a wall, is blocked.
+
+Two representations are built once from the same geometry:
+
+- convex pieces in half-space form (n . x <= c per face). Every extruded footprint is split
+  into convex prisms (a convex footprint is one piece; a non-convex one or one with holes is
+  split by shapely's constrained Delaunay triangulation), and a convex mesh becomes one piece
+  from its face planes. Non-convex meshes are kept as triangle soups with a containment test.
+- a python-fcl BVH (OBB-RSS) of every building surface, for the clearance (sphere) and
+  swept-sphere (capsule) queries.
+
+LoS segments (``segments_clear``) use a vectorised numpy test instead of per-segment fcl calls:
+an axis-aligned-bounding-box prefilter over all (segment, piece) pairs, then exact
+Cyrus-Beck clipping of each candidate pair against the piece's planes (closed half-spaces).
+Measured on dense_urban (bench/bench_physics.py): per-segment python-fcl collide calls with a
+zero-radius capsule run at about 30,000 segments/s and python-fcl treats a segment inside a
+building as free (it only sees the surface), trimesh's ray queries (rtree, no embree here) are
+slower still and half-open, while the numpy path runs several hundred thousand segments/s and is
+exact for the closed convention, so LoS uses it. The comparison uses den = n.b - n.a (not
+n.(b - a)) so that a segment ending exactly on an axis-aligned wall gives t = 1 exactly.
+"""
+
+import json
+import pathlib
+
+import fcl
+import numpy as np
+import shapely
+from shapely.geometry import shape as shapely_shape
+from shapely.geometry.polygon import orient
+
+from risouav_planner.errors import RisouavError
+
+_MAX_FACES = 10      # convex footprints with more side faces than this are triangulated
+_CHUNK_PAIRS = 1 << 21   # (segment, piece) pairs per prefilter chunk (memory bound)
+
+
+def _polygon_pieces(poly, height):
+    """Convex prisms [(normals (F,3), offsets (F,), aabb lo (3,), hi (3,))] of a footprint."""
+    poly = orient(poly, sign=1.0)
+    ring = np.asarray(poly.exterior.coords, dtype=float)[:-1]
+    convex = (len(poly.interiors) == 0 and len(ring) <= _MAX_FACES
+              and poly.convex_hull.area <= poly.area * (1 + 1e-12))
+    if convex:
+        rings = [ring]
+    else:
+        tris = shapely.constrained_delaunay_triangles(poly)
+        rings = [np.asarray(orient(t, 1.0).exterior.coords, float)[:-1] for t in tris.geoms]
+    pieces = []
+    for r in rings:
+        nxt = np.roll(r, -1, axis=0)
+        edge = nxt - r
+        keep = np.abs(edge).sum(axis=1) > 0
+        r, edge = r[keep], edge[keep]
+        # outward normal of a CCW edge, not normalised: exact for integer coordinates
+        n = np.column_stack([edge[:, 1], -edge[:, 0], np.zeros(len(r))])
+        c = n[:, 0] * r[:, 0] + n[:, 1] * r[:, 1]
+        n = np.vstack([n, [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+        c = np.concatenate([c, [height, 0.0]])
+        pieces.append((n, c, np.array([r[:, 0].min(), r[:, 1].min(), 0.0]),
+                       np.array([r[:, 0].max(), r[:, 1].max(), height])))
+    return pieces
+
+
+def _prism_mesh(poly, height):
+    """Watertight triangle mesh (vertices (V,3), faces (F,3)) of an extruded footprint."""
+    poly = orient(poly, sign=1.0)
+    tris = shapely.constrained_delaunay_triangles(poly)
+    verts, faces = [], []
+
+    def add(p):
+        verts.append(p)
+        return len(verts) - 1
+
+    for t in tris.geoms:
+        c = np.asarray(orient(t, 1.0).exterior.coords, float)[:-1]
+        top = [add([x, y, height]) for x, y in c]
+        bot = [add([x, y, 0.0]) for x, y in c]
+        faces.append(top)
+        faces.append(bot[::-1])
+    for ring in [poly.exterior, *poly.interiors]:
+        c = np.asarray(ring.coords, float)
+        for (x0, y0), (x1, y1) in zip(c[:-1], c[1:]):
+            i = [add([x0, y0, 0.0]), add([x1, y1, 0.0]), add([x1, y1, height]),
+                 add([x0, y0, height])]
+            faces.append([i[0], i[1], i[2]])
+            faces.append([i[0], i[2], i[3]])
+    return np.asarray(verts, float), np.asarray(faces, np.int64)
+
+
+class World:
+    """
+    Buildings of one map as closed solids, with batched LoS and clearance queries.
+
+    Construct with ``World.from_files`` (GeoJSON footprints and/or mesh files),
+    ``World.from_boxes`` or ``World.from_polygons`` (tests and code-built maps).
+    """
+
+    def __init__(self, prisms=(), meshes=(), bounds_xy=None, source='world'):
+        """
+        Build the world once from prisms and meshes.
+
+        prisms: iterable of (shapely Polygon footprint, height in m) extruded from z = 0.
+        meshes: iterable of trimesh.Trimesh (watertight for containment to be meaningful).
+        bounds_xy: ((xmin, ymin), (xmax, ymax)) of the map; default: the geometry's extent.
+        """
+        self.source = source
+        normals, offsets, owner, plo, phi = [], [], [], [], []
+        mesh_v, mesh_f = [], []
+        self._soups = []          # non-convex meshes: (trimesh, triangles (T,3,3), lo, hi)
+        count = 0
+        for poly, height in prisms:
+            for n, c, lo, hi in _polygon_pieces(poly, float(height)):
+                normals.append(n)
+                offsets.append(c)
+                owner.append(count)
+                plo.append(lo)
+                phi.append(hi)
+            v, f = _prism_mesh(poly, float(height))
+            mesh_v.append(v)
+            mesh_f.append(f)
+            count += 1
+        for mesh in meshes:
+            if mesh.is_convex:
+                n = np.asarray(mesh.face_normals, float)
+                c = np.einsum('ij,ij->i', n, mesh.triangles[:, 0, :])
+                normals.append(n)
+                offsets.append(c)
+                owner.append(count)
+                plo.append(np.asarray(mesh.bounds[0], float))
+                phi.append(np.asarray(mesh.bounds[1], float))
+            else:
+                tri = np.asarray(mesh.triangles, float)
+                self._soups.append((mesh, tri, tri.min(axis=(0, 1)), tri.max(axis=(0, 1))))
+            mesh_v.append(np.asarray(mesh.vertices, float))
+            mesh_f.append(np.asarray(mesh.faces, np.int64))
+            count += 1
+        if count == 0:
+            raise RisouavError('the map has no buildings (expected at least one)', source)
+        self.num_buildings = count
+        fmax = max([len(c) for c in offsets] + [1])
+        p = len(offsets)
+        self._n = np.zeros((p, fmax, 3))
+        self._c = np.ones((p, fmax))       # padding planes 0 . x <= 1 never cut
+        for i, (n, c) in enumerate(zip(normals, offsets)):
+            self._n[i, :len(c)] = n
+            self._c[i, :len(c)] = c
+        self._owner = np.asarray(owner, np.int64)
+        # AABBs from the exact input vertices, so the prefilter is conservative
+        self._lo = np.array(plo).reshape(-1, 3)
+        self._hi = np.array(phi).reshape(-1, 3)
+        # a piece whose planes are exactly its AABB's six faces is decided by the slab test
+        self._is_box = np.array([_is_aabb(n, c, lo, hi) for n, c, lo, hi
+                                 in zip(normals, offsets, self._lo, self._hi)], bool)
+        verts, faces, base = [], [], 0
+        for v, f in zip(mesh_v, mesh_f):
+            verts.append(v)
+            faces.append(f + base)
+            base += len(v)
+        self.vertices = np.vstack(verts)
+        self.faces = np.vstack(faces)
+        bvh = fcl.BVHModel()
+        bvh.beginModel(len(self.vertices), len(self.faces))
+        bvh.addSubModel(self.vertices, self.faces)
+        bvh.endModel()
+        self._fcl = fcl.CollisionObject(bvh, fcl.Transform())
+        glo, ghi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        if bounds_xy is None:
+            bounds_xy = (glo[:2], ghi[:2])
+        blo, bhi = np.asarray(bounds_xy[0], float), np.asarray(bounds_xy[1], float)
+        self._bounds = (np.array([blo[0], blo[1], 0.0]),
+                        np.array([bhi[0], bhi[1], max(ghi[2], 0.0)]))
+
+    # ---------------------------------------------------------------- construction helpers
+    @classmethod
+    def from_boxes(cls, boxes, bounds_xy=None, source='boxes'):
+        """World of axis-aligned boxes standing on the ground: [(xmin, ymin, xmax, ymax, h)]."""
+        prisms = []
+        for i, b in enumerate(boxes):
+            x0, y0, x1, y1, h = (float(v) for v in b)
+            if not (x1 > x0 and y1 > y0 and h > 0):
+                raise RisouavError(f'box {i} must have xmax > xmin, ymax > ymin, h > 0, got {b}',
+                                   source)
+            prisms.append((shapely.box(x0, y0, x1, y1), h))
+        return cls(prisms, bounds_xy=bounds_xy, source=source)
+
+    @classmethod
+    def from_polygons(cls, polygons, heights, bounds_xy=None, source='polygons'):
+        """World of extruded footprints: polygons as lists of [x, y] (or shapely), heights in m."""
+        prisms = []
+        for i, (p, h) in enumerate(zip(polygons, heights)):
+            poly = p if hasattr(p, 'exterior') else shapely.Polygon(p)
+            if not poly.is_valid or poly.area <= 0 or not float(h) > 0:
+                raise RisouavError(f'polygon {i} must be a valid footprint with height > 0',
+                                   source)
+            prisms.append((poly, float(h)))
+        return cls(prisms, bounds_xy=bounds_xy, source=source)
+
+    @classmethod
+    def from_files(cls, geojson=None, meshes=(), bounds_xy=None, where=None):
+        """
+        Load a GeoJSON FeatureCollection of footprints and/or mesh files into one world.
+
+        Each GeoJSON feature is a Polygon or MultiPolygon with a ``height`` property in metres
+        (extruded from z = 0). Mesh files are anything trimesh loads (OBJ, STL, GLB, PLY),
+        already in the map's ENU frame.
+        """
+        prisms = []
+        if geojson is not None:
+            prisms = load_geojson(geojson)
+        loaded = [load_mesh(m) for m in meshes]
+        return cls(prisms, loaded, bounds_xy=bounds_xy, source=where or str(geojson))
+
+    # ---------------------------------------------------------------------------- queries
+    @property
+    def bounds(self):
+        """(lo (3,), hi (3,)) of the map: xy from the scenario bounds, z from 0 to the top."""
+        return self._bounds[0].copy(), self._bounds[1].copy()
+
+    def contains_xy(self, p):
+        """Return True where p (..., 2 or 3) lies inside the map's xy bounds (closed)."""
+        p = np.asarray(p, float)
+        lo, hi = self._bounds
+        return ((p[..., 0] >= lo[0]) & (p[..., 0] <= hi[0])
+                & (p[..., 1] >= lo[1]) & (p[..., 1] <= hi[1]))
+
+    def inside(self, p):
+        """Return True where p (N,3) is inside or on the boundary of a building."""
+        p = _as_points(p, 'World.inside')
+        hit = np.zeros(len(p), bool)
+        for start in range(0, len(p), max(1, _CHUNK_PAIRS // max(1, len(self._c)))):
+            q = p[start:start + _CHUNK_PAIRS // max(1, len(self._c))]
+            val = np.einsum('pfk,nk->npf', self._n, q) <= self._c[None]
+            hit[start:start + len(q)] = val.all(axis=2).any(axis=1)
+        for mesh, _tri, lo, hi in self._soups:
+            cand = ~hit & (p >= lo).all(axis=1) & (p <= hi).all(axis=1)
+            if cand.any():
+                idx = np.flatnonzero(cand)
+                inner = np.asarray(mesh.contains(p[idx]), bool)
+                on = _on_surface(mesh, p[idx])
+                hit[idx] = inner | on
+        return hit
+
+    def segments_clear(self, a, b):
+        """
+        Check the LoS of eq. (4) for N segments a -> b: True if the closed segment is free.
+
+        Exact Cyrus-Beck clipping against every candidate convex piece (closed half-spaces),
+        after an AABB prefilter; non-convex meshes by a closed Moller-Trumbore test plus the
+        containment of a.
+        """
+        a = _as_points(a, 'World.segments_clear (a)')
+        b = _as_points(b, 'World.segments_clear (b)')
+        if a.shape != b.shape:
+            raise RisouavError(f'a and b must have the same shape, got {a.shape}, {b.shape}',
+                               'World.segments_clear')
+        n = len(a)
+        blocked = np.zeros(n, bool)
+        if n == 0:
+            return ~blocked
+        slo, shi = np.minimum(a, b), np.maximum(a, b)
+        npieces = len(self._c)
+        step = max(1, _CHUNK_PAIRS // max(1, npieces))
+        lo, hi = self._lo, self._hi
+        for s0 in range(0, n, step):
+            sl = slice(s0, min(n, s0 + step))
+            ov = ((slo[sl, None, 0] <= hi[None, :, 0]) & (shi[sl, None, 0] >= lo[None, :, 0])
+                  & (slo[sl, None, 1] <= hi[None, :, 1]) & (shi[sl, None, 1] >= lo[None, :, 1])
+                  & (slo[sl, None, 2] <= hi[None, :, 2]))
+            si, pi = np.nonzero(ov)
+            if si.size == 0:
+                continue
+            si = si + s0
+            # exact closed slab test against the piece's AABB: final for box pieces
+            hit = _slab_hits(a[si], b[si], lo[pi], hi[pi])
+            si, pi = si[hit], pi[hit]
+            box = self._is_box[pi]
+            blocked[si[box]] = True
+            si, pi = si[~box], pi[~box]
+            if si.size:
+                hit = _clip_hits(self._n[pi], self._c[pi], a[si], b[si])
+                blocked[si[hit]] = True
+        for mesh, tri, mlo, mhi in self._soups:
+            cand = ~blocked & (slo <= mhi).all(axis=1) & (shi >= mlo).all(axis=1)
+            idx = np.flatnonzero(cand)
+            if idx.size:
+                hit = _segments_hit_triangles(a[idx], b[idx], tri)
+                rest = idx[~hit]
+                if rest.size:
+                    hit_in = np.asarray(mesh.contains(a[rest]), bool)
+                    blocked[rest[hit_in]] = True
+                blocked[idx[hit]] = True
+        return ~blocked
+
+    def points_clear(self, p, clearance):
+        """
+        Return True where p (N,3) is outside all buildings and farther than clearance.
+
+        Distance by a python-fcl sphere-vs-BVH collision (a sphere touching a wall is not
+        clear); inside by the exact half-space test (fcl only sees surfaces).
+        """
+        p = _as_points(p, 'World.points_clear')
+        ok = ~self.inside(p)
+        r = float(clearance)
+        if r > 0:
+            req = fcl.CollisionRequest()
+            for i in np.flatnonzero(ok):
+                obj = fcl.CollisionObject(fcl.Sphere(r), fcl.Transform(p[i]))
+                if fcl.collide(obj, self._fcl, req, fcl.CollisionResult()):
+                    ok[i] = False
+        return ok
+
+    def distance(self, p):
+        """Distance (N,) from each point to the nearest building surface (0 inside)."""
+        p = _as_points(p, 'World.distance')
+        out = np.zeros(len(p))
+        inside = self.inside(p)
+        req = fcl.DistanceRequest()
+        for i in np.flatnonzero(~inside):
+            obj = fcl.CollisionObject(fcl.Sphere(1e-9), fcl.Transform(p[i]))
+            out[i] = max(0.0, fcl.distance(obj, self._fcl, req, fcl.DistanceResult()) + 1e-9)
+        return out
+
+    def sweeps_clear(self, a, b, radius):
+        """
+        Return True where a sphere of radius swept a -> b (an fcl Capsule) is free.
+
+        The capsule-vs-BVH collision sees building surfaces; a capsule that touches no surface
+        is entirely inside or outside every building, so the containment of a decides.
+        """
+        a = _as_points(a, 'World.sweeps_clear (a)')
+        b = _as_points(b, 'World.sweeps_clear (b)')
+        r = float(radius)
+        ok = ~self.inside(a) & ~self.inside(b)
+        if r <= 0:
+            return ok & self.segments_clear(a, b)
+        req = fcl.CollisionRequest()
+        for i in np.flatnonzero(ok):
+            d = b[i] - a[i]
+            length = float(np.linalg.norm(d))
+            if length == 0.0:
+                geom, tf = fcl.Sphere(r), fcl.Transform(a[i])
+            else:
+                geom = fcl.Capsule(r, length)
+                tf = fcl.Transform(_rotation_z_to(d / length), 0.5 * (a[i] + b[i]))
+            obj = fcl.CollisionObject(geom, tf)
+            if fcl.collide(obj, self._fcl, req, fcl.CollisionResult()):
+                ok[i] = False
+        return ok
+
+
+def _as_points(p, where):
+    p = np.asarray(p, dtype=float)
+    if p.ndim == 1:
+        p = p[None]
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise RisouavError(f'expected points of shape (N, 3), got {p.shape}', where)
+    if not np.isfinite(p).all():
+        raise RisouavError('points must be finite (found NaN or inf)', where)
+    return p
+
+
+def _is_aabb(n, c, lo, hi):
+    """Tell whether the half-spaces (n, c) are exactly the box [lo, hi] (axis-aligned)."""
+    if len(c) != 6:
+        return False
+    planes = set()
+    for ni, ci in zip(n, c):
+        nz = np.flatnonzero(ni)
+        if len(nz) != 1:
+            return False
+        k = int(nz[0])
+        bound = ci / ni[k]
+        if ni[k] > 0 and bound == hi[k]:
+            planes.add((k, 1))
+        elif ni[k] < 0 and bound == lo[k]:
+            planes.add((k, 0))
+        else:
+            return False
+    return len(planes) == 6
+
+
+def _slab_hits(a, b, lo, hi):
+    """
+    Test whether segment a->b (K,3) meets the closed box [lo, hi] (K,3) (slab test).
+
+    t = (bound - a) / (b - a) per axis; a segment ending exactly on a face gives t = 1 exactly
+    because numerator and denominator are then the same rounded difference.
+    """
+    t0 = np.zeros(len(a))
+    t1 = np.ones(len(a))
+    ok = np.ones(len(a), bool)
+    for k in range(3):
+        ak = a[:, k]
+        d = b[:, k] - ak
+        par = d == 0
+        ok &= ~par | ((ak >= lo[:, k]) & (ak <= hi[:, k]))
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ta = (lo[:, k] - ak) / d
+            tb = (hi[:, k] - ak) / d
+        t0 = np.where(par, t0, np.maximum(t0, np.minimum(ta, tb)))
+        t1 = np.where(par, t1, np.minimum(t1, np.maximum(ta, tb)))
+    return ok & (t0 <= t1)
+
+
+def _clip_hits(nrm, off, a, b):
+    """Test whether segment a->b meets the closed convex piece {x: nrm . x <= off}."""
+    na = nrm[..., 0] * a[:, None, 0] + nrm[..., 1] * a[:, None, 1] + nrm[..., 2] * a[:, None, 2]
+    nb = nrm[..., 0] * b[:, None, 0] + nrm[..., 1] * b[:, None, 1] + nrm[..., 2] * b[:, None, 2]
+    num = off - na          # >= 0: a satisfies the plane
+    den = nb - na           # direction component, computed so that n.b == off gives t = 1
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t = num / den
+    enter = np.where(den < 0, t, -np.inf).max(axis=1)
+    leave = np.where(den > 0, t, np.inf).min(axis=1)
+    parallel_out = ((den == 0) & (num < 0)).any(axis=1)
+    t0 = np.maximum(enter, 0.0)
+    t1 = np.minimum(leave, 1.0)
+    return ~parallel_out & (t0 <= t1)
+
+
+def _segments_hit_triangles(a, b, tri):
+    """Test whether segment a->b (N,3) touches any triangle (T,3,3) (Moller-Trumbore)."""
+    out = np.zeros(len(a), bool)
+    v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    for s in range(0, len(a), max(1, _CHUNK_PAIRS // max(1, len(tri)))):
+        sa = a[s:s + _CHUNK_PAIRS // len(tri) + 1]
+        d = b[s:s + len(sa)] - sa
+        pvec = np.cross(d[:, None], e2[None])
+        det = np.einsum('ntk,tk->nt', pvec, e1)
+        tvec = sa[:, None] - v0[None]
+        qvec = np.cross(tvec, e1[None])
+        with np.errstate(divide='ignore', invalid='ignore'):
+            inv = 1.0 / det
+            u = np.einsum('ntk,ntk->nt', tvec, pvec) * inv
+            v = np.einsum('nk,ntk->nt', d, qvec) * inv
+            t = np.einsum('ntk,tk->nt', qvec, e2) * inv
+        hit = (det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+        out[s:s + len(sa)] = hit.any(axis=1)
+    return out
+
+
+def _on_surface(mesh, p):
+    """Return True where p lies on the mesh surface (closest-point distance ~ 0)."""
+    import trimesh
+    _, dist, _ = trimesh.proximity.closest_point(mesh, p)
+    return dist <= 1e-9 * (1.0 + np.abs(p).max())
+
+
+def _rotation_z_to(u):
+    """Rotation matrix taking +z to the unit vector u (fcl capsules lie along z)."""
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, u)
+    c = float(np.dot(z, u))
+    if np.linalg.norm(v) < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + vx + vx @ vx * (1.0 / (1.0 + c))
+
+
+def load_geojson(path):
+    """Footprints [(shapely Polygon, height)] of a GeoJSON FeatureCollection; validated."""
+    path = pathlib.Path(path)
+    where = str(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise RisouavError(f'cannot read the buildings GeoJSON ({exc})', where)
+    if not isinstance(data, dict) or data.get('type') != 'FeatureCollection':
+        raise RisouavError('expected a GeoJSON FeatureCollection', where)
+    feats = data.get('features')
+    if not isinstance(feats, list) or not feats:
+        raise RisouavError('features: expected a non-empty list of building footprints', where)
+    out = []
+    for i, f in enumerate(feats):
+        fw = f'{where}: features[{i}]'
+        try:
+            geom = shapely_shape(f['geometry'])
+        except Exception as exc:  # shapely raises several types for bad geometry
+            raise RisouavError(f'geometry: expected a GeoJSON Polygon ({exc})', fw)
+        h = (f.get('properties') or {}).get('height')
+        if not isinstance(h, (int, float)) or isinstance(h, bool) or not np.isfinite(h) \
+                or h <= 0:
+            raise RisouavError(f'properties.height: expected a positive finite number of '
+                               f'metres, got {h!r}', fw)
+        polys = list(geom.geoms) if geom.geom_type == 'MultiPolygon' else [geom]
+        for poly in polys:
+            if poly.geom_type != 'Polygon' or not poly.is_valid or poly.area <= 0:
+                raise RisouavError('geometry: expected a valid Polygon or MultiPolygon with '
+                                   'positive area', fw)
+            if not np.isfinite(np.asarray(poly.exterior.coords)).all():
+                raise RisouavError('geometry: coordinates must be finite', fw)
+            out.append((poly, float(h)))
+    return out
+
+
+def load_mesh(path):
+    """Load a building mesh that trimesh reads (OBJ, STL, GLB, PLY) as one Trimesh."""
+    import trimesh
+    path = pathlib.Path(path)
+    try:
+        mesh = trimesh.load(str(path), force='mesh')
+    except Exception as exc:  # trimesh raises many types on bad files
+        raise RisouavError(f'cannot load the mesh ({exc})', str(path))
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise RisouavError('expected a mesh with at least one triangle', str(path))
+    if not np.isfinite(mesh.vertices).all():
+        raise RisouavError('mesh vertices must be finite', str(path))
+    if not mesh.is_watertight:
+        raise RisouavError('expected a watertight (closed) mesh so that inside is defined',
+                           str(path))
+    return mesh
