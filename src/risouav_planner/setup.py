@@ -29,6 +29,7 @@ setup(
         'console_scripts': [
             'route_listener = risouav_planner.route_listener_node:main',
             'ambulance = risouav_planner.ambulance_node:main',
+            'tube_planner = risouav_planner.tube_planner_node:main',
         ],
     },
 )

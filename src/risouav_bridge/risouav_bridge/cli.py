@@ -21,6 +21,7 @@ COMMANDS = {
     'log': ('risouav_bridge.log_tools', 'main'),
     'replay': ('risouav_bridge.replay', 'main'),
     'launch': ('risouav_bridge.launcher', 'main'),
+    'mission': ('risouav_bridge.mission', 'main'),
 }
 
 

@@ -29,8 +29,8 @@ _SUBST = re.compile(r'\$\((\S+?)(?:\s+([^)]*))?\)')
 _KNOWN = {
     'arg': {'name', 'default', 'description', 'choices'},
     'node': {'pkg', 'exec', 'name', 'namespace', 'param', 'remap', 'args', 'ros_args',
-             'output', 'respawn', 'respawn_delay', 'env', 'launch-prefix'},
-    'executable': {'cmd', 'name', 'cwd', 'env', 'output', 'shell', 'args'},
+             'output', 'respawn', 'respawn_delay', 'env', 'launch-prefix', 'if', 'unless'},
+    'executable': {'cmd', 'name', 'cwd', 'env', 'output', 'shell', 'args', 'if', 'unless'},
 }
 
 
@@ -90,6 +90,8 @@ class LaunchDescription:
                 else:
                     raise RisouavError(f'launch argument {name!r} has no default and was '
                                        'not given', where)
+            elif not self._condition(body, where):
+                continue
             elif kind == 'node':
                 self.processes.append(self._node(body, where))
             else:
@@ -119,6 +121,17 @@ class LaunchDescription:
         while previous != text:  # nested substitutions resolve inside out
             previous, text = text, _SUBST.sub(repl, text)
         return text
+
+    def _condition(self, body, where):
+        """Evaluate launch's `if` / `unless` attributes (true/false/1/0, case-insensitive)."""
+        result = True
+        for key, want in (('if', True), ('unless', False)):
+            if key in body:
+                text = self.substitute(str(body[key]), where).strip().lower()
+                if text not in ('true', 'false', '1', '0'):
+                    raise RisouavError(f'`{key}` must be true/false, got {text!r}', where)
+                result = result and ((text in ('true', '1')) == want)
+        return result
 
     def _value(self, value, where):
         if isinstance(value, str):

@@ -103,3 +103,16 @@ def test_processes_run_output_is_collected_and_shutdown_escalates(tmp_path):
     for proc in launch.processes.values():
         with pytest.raises(ProcessLookupError):
             os.kill(proc.popen.pid, 0)
+
+
+def test_if_and_unless_select_entries(tmp_path):
+    path = write(tmp_path, """
+        launch:
+        - arg: {name: sim, default: 'true'}
+        - executable: {cmd: echo a, name: a, if: $(var sim)}
+        - executable: {cmd: echo b, name: b, unless: $(var sim)}
+        """)
+    assert [p.name for p in LaunchDescription(path).processes] == ['a']
+    assert [p.name for p in LaunchDescription(path, {'sim': 'False'}).processes] == ['b']
+    with pytest.raises(RisouavError, match='true/false'):
+        LaunchDescription(path, {'sim': 'maybe'})

@@ -61,3 +61,29 @@ def make_route(route_points, segment_times, route_id='', where='route'):
             f'segment time T[{k}] must be a positive finite number of seconds, '
             f'got {times[bad[0]]}', where)
     return MapRoute(pts, times, str(route_id))
+
+
+def check_route_on_map(route, scenario, where='route'):
+    """
+    Check a route against a scenario's map and UAV limits; raise RisouavError on the first issue.
+
+    Each R[k] must lie inside the map and outside every building, and the UAV must be able to
+    follow: even with the largest allowed offset from both ends, segment k needs a horizontal
+    speed of (|R[k] - R[k-1]| - 2 max_offset) / T[k], which must not exceed V_max.
+    """
+    world = scenario.world
+    pts = route.route_points
+    inside_map = world.contains_xy(pts)
+    for k in np.flatnonzero(~inside_map):
+        raise RisouavError(f'route point R[{k}] {pts[k].tolist()} is outside the map', where)
+    ground = np.column_stack([pts, np.full(len(pts), 0.5)])
+    for k in np.flatnonzero(world.inside(ground)):
+        raise RisouavError(f'route point R[{k}] {pts[k].tolist()} is inside a building', where)
+    lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    need = (lengths - 2 * scenario.planner.max_offset) / route.segment_times
+    for i in np.flatnonzero(need > scenario.limits.v_max):
+        raise RisouavError(
+            f'segment {i + 1} (R[{i}] -> R[{i + 1}], {lengths[i]:.0f} m in '
+            f'{route.segment_times[i]:g} s) needs a UAV speed of at least {need[i]:.1f} m/s, '
+            f'above V_max = {scenario.limits.v_max:g} m/s', where)
+    return route

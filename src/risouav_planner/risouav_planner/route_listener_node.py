@@ -6,7 +6,7 @@ from risouav_msgs.msg import MapRoute as MapRouteMsg
 import yaml
 
 from risouav_planner.errors import RisouavError
-from risouav_planner.route import make_route
+from risouav_planner.route import check_route_on_map, make_route
 from risouav_planner.ros_util import Diagnostics, from_point, LATCHED_QOS, run_node, to_point
 
 
@@ -18,6 +18,13 @@ class RouteListener(Node):
         self.declare_parameter('route_file', '', ParameterDescriptor(
             description='YAML file with route_points [[x, y], ...] and segment_times [s, ...]',
             read_only=True))
+        self.declare_parameter('scenario', '', ParameterDescriptor(
+            description='scenario directory: routes are checked against its map and limits',
+            read_only=True))
+        self._scenario = None
+        if self.get_parameter('scenario').value:
+            from risouav_planner.scenario import load_scenario
+            self._scenario = load_scenario(self.get_parameter('scenario').value)
         self._pub = self.create_publisher(MapRouteMsg, 'route', LATCHED_QOS)
         self._diag = Diagnostics(self)
         self._route = None
@@ -34,7 +41,7 @@ class RouteListener(Node):
                 data = yaml.safe_load(f) or {}
             route = make_route(data.get('route_points'), data.get('segment_times'),
                                data.get('route_id', path), where=path)
-        except (OSError, yaml.YAMLError, RisouavError) as exc:
+        except (OSError, yaml.YAMLError, RisouavError, AttributeError) as exc:
             self._reject(str(exc))
             return
         self._accept(route)
@@ -54,6 +61,12 @@ class RouteListener(Node):
         self._diag.report('error', f'route rejected: {why}', route_in_force=kept)
 
     def _accept(self, route):
+        if self._scenario is not None:
+            try:
+                check_route_on_map(route, self._scenario, where=f'route {route.route_id!r}')
+            except RisouavError as exc:
+                self._reject(str(exc))
+                return
         self._route = route
         msg = MapRouteMsg(route_id=route.route_id,
                           route_points=[to_point(p) for p in route.route_points],

@@ -1,0 +1,83 @@
+# The whole onboard graph with the simulated vehicle: what `risouav mission` starts.
+#   risouav launch $(ros2 pkg prefix ...)/share/risouav_bridge/launch/mission.launch.yaml \
+#       scenario:=maps/dense_urban
+# Works unchanged with `ros2 launch` on a ROS 2 installed from apt.
+launch:
+- arg: {name: scenario, default: "$(env RISOUAV_ROOT)/maps/dense_urban"}
+- arg: {name: mavlink_port, default: "14540"}
+- arg: {name: vehicle_connection, default: "udpout:127.0.0.1:$(var mavlink_port)"}
+- arg: {name: bridge_connection, default: "udpin:127.0.0.1:$(var mavlink_port)"}
+- arg: {name: record, default: ""}
+- arg: {name: late_factor, default: "1.0"}
+- arg: {name: ambulance_delay, default: "0.0"}
+- arg: {name: stop_at, default: "-1"}
+- arg: {name: stop_duration, default: "0.0"}
+- arg: {name: speed_noise, default: "0.0"}
+- arg: {name: seed, default: "0"}
+- arg: {name: sim_args, default: ""}
+
+- executable:
+    name: risouav_sim
+    cmd: "risouav_sim --connection $(var vehicle_connection) --scenario $(var scenario) --seed $(var seed) $(var sim_args)"
+
+- node:
+    pkg: risouav_bridge
+    exec: mavlink_bridge
+    name: mavlink_bridge
+    param:
+    - {from: "$(find-pkg-share risouav_bridge)/config/bridge.yaml"}
+    - {name: connection, value: "$(var bridge_connection)"}
+    - {name: scenario, value: "$(var scenario)"}
+
+- node:
+    pkg: risouav_planner
+    exec: ambulance
+    name: ambulance
+    param:
+    - {name: scenario, value: "$(var scenario)"}
+    - {name: late_factor, value: "$(var late_factor)"}
+    - {name: delay, value: "$(var ambulance_delay)"}
+    - {name: stop_at, value: "$(var stop_at)"}
+    - {name: stop_duration, value: "$(var stop_duration)"}
+    - {name: speed_noise, value: "$(var speed_noise)"}
+    - {name: seed, value: "$(var seed)"}
+
+- node:
+    pkg: risouav_planner
+    exec: route_listener
+    name: route_listener
+    param:
+    - {name: scenario, value: "$(var scenario)"}
+    remap:
+    - {from: route_in, to: /ambulance/route}
+
+- node:
+    pkg: risouav_planner
+    exec: tube_planner
+    name: tube_planner
+    param:
+    - {name: scenario, value: "$(var scenario)"}
+    - {name: seed, value: "$(var seed)"}
+
+- node:
+    pkg: risouav_planner
+    exec: receding_horizon
+    name: receding_horizon
+    param:
+    - {name: scenario, value: "$(var scenario)"}
+    - {name: seed, value: "$(var seed)"}
+
+- node:
+    pkg: risouav_beamformer
+    exec: beamformer
+    name: beamformer
+    param:
+    - {name: scenario, value: "$(var scenario)"}
+    - {name: seed, value: "$(var seed)"}
+
+- node:
+    pkg: risouav_bridge
+    exec: mcap_recorder
+    name: mcap_recorder
+    param:
+    - {name: output, value: "$(var record)"}

@@ -1,0 +1,131 @@
+"""tube_planner: runs Stage 1 (Table I) on every accepted route, off the callback threads."""
+
+import threading
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from risouav_msgs.msg import MapRoute as MapRouteMsg
+from risouav_msgs.msg import MissionStatus, TubePath, VehicleState
+from nav_msgs.msg import Path
+from visualization_msgs.msg import MarkerArray
+
+from risouav_planner.conversions import nav_path, route_from_msg, tube_markers, tube_to_msg
+from risouav_planner.errors import RisouavError
+from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node
+
+
+class TubePlanner(Node):
+    """Plans a tube per route; a failed plan keeps the last good tube in force."""
+
+    def __init__(self):
+        super().__init__('tube_planner')
+        d = ParameterDescriptor
+        self.declare_parameter('scenario', '', d(description='scenario directory',
+                                                 read_only=True))
+        self.declare_parameter('seed', 0, d(description='random seed of Stage 1',
+                                            read_only=True))
+        self.declare_parameter('retries', 2, d(description='automatic retries with more '
+                                               'samples and a smaller radius', read_only=True))
+        from risouav_planner.scenario import load_scenario
+        self._scenario = load_scenario(self.get_parameter('scenario').value)
+        self._seed = int(self.get_parameter('seed').value)
+        self._retries = int(self.get_parameter('retries').value)
+        self._diag = Diagnostics(self)
+        self._tube_pub = self.create_publisher(TubePath, 'tube_path', LATCHED_QOS)
+        self._path_pub = self.create_publisher(Path, 'tube_path/path', LATCHED_QOS)
+        self._marker_pub = self.create_publisher(MarkerArray, 'tube_path/markers', LATCHED_QOS)
+        self._status_pub = self.create_publisher(MissionStatus, 'tube_planner/status', 10)
+        self._lock = threading.Lock()
+        self._pending = None
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._vehicle = None
+        self._last_good = None
+        self.create_subscription(MapRouteMsg, 'route', self._on_route, LATCHED_QOS)
+        self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
+        self._worker = threading.Thread(target=self._work, daemon=True)
+        self._worker.start()
+        self._status(MissionStatus.IDLE, 'waiting for a route')
+
+    def _status(self, state, message, route_id=''):
+        names = {MissionStatus.IDLE: 'IDLE', MissionStatus.PLANNING: 'PLANNING',
+                 MissionStatus.READY: 'READY', MissionStatus.ERROR: 'ERROR'}
+        msg = MissionStatus(state=state, state_name=names[state], node=self.get_name(),
+                            message=message, route_id=route_id)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
+        level = 'error' if state == MissionStatus.ERROR else 'ok'
+        self._diag.report(level, message, route_id=route_id,
+                          tube_in_force=self._last_good or 'none')
+
+    def _on_vehicle(self, msg):
+        with self._lock:
+            self._vehicle = msg
+
+    def _on_route(self, msg):
+        with self._lock:
+            self._pending = msg
+        self._wake.set()
+
+    def _start_pose(self):
+        """Plan from the UAV's current state when it is flying (a route arriving mid-flight)."""
+        with self._lock:
+            v = self._vehicle
+        if v is not None and v.armed and v.landed_state == 2:
+            return (np.array([v.position.x, v.position.y, v.position.z]), v.yaw)
+        return None
+
+    def _work(self):
+        while not self._stop.is_set():
+            if not self._wake.wait(0.2):
+                continue
+            self._wake.clear()
+            with self._lock:
+                msg, self._pending = self._pending, None
+            if msg is not None:
+                self._plan(msg)
+
+    def _plan(self, msg):
+        from risouav_planner.stage1 import plan_tube
+        try:
+            route = route_from_msg(msg)
+        except RisouavError as exc:
+            self.get_logger().error(f'route not planned: {exc}')
+            self._status(MissionStatus.ERROR, f'route not planned: {exc}', msg.route_id)
+            return
+        self._status(MissionStatus.PLANNING, f'planning route {route.route_id!r}',
+                     route.route_id)
+        start = self._start_pose()
+        try:
+            plan = plan_tube(self._scenario, route=route, rng=np.random.default_rng(self._seed),
+                             start=start, retries=self._retries,
+                             progress=lambda line: self.get_logger().info(line))
+        except RisouavError as exc:
+            self.get_logger().error(f'Stage 1 found no tube for {route.route_id!r}: {exc}')
+            self._status(MissionStatus.ERROR, f'no valid tube: {exc}', route.route_id)
+            return
+        now = self.get_clock().now().to_msg()
+        tube = tube_to_msg(plan, route.route_id, self._seed)
+        tube.header.stamp = now
+        self._tube_pub.publish(tube)
+        self._path_pub.publish(nav_path(plan.centres, plan.yaws, now))
+        self._marker_pub.publish(tube_markers(plan.centres, plan.radius, now,
+                                              self._scenario.world))
+        self._last_good = route.route_id
+        self.get_logger().info(
+            f'tube for {route.route_id!r}: {len(plan.centres)} spheres, energy '
+            f'{plan.energy:.2f} ({plan.energy_joules:.0f} J), {plan.valid_chains} valid chains, '
+            f'{plan.runtime_s:.2f} s')
+        self._status(MissionStatus.READY, 'tube path published', route.route_id)
+
+    def destroy_node(self):
+        """Stop the planning thread."""
+        self._stop.set()
+        self._worker.join(timeout=2.0)
+        super().destroy_node()
+
+
+def main(args=None):
+    """Entry point of the tube_planner executable."""
+    return run_node(TubePlanner, args)
