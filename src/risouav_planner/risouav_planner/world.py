@@ -240,9 +240,7 @@ class World:
             cand = ~hit & (p >= lo).all(axis=1) & (p <= hi).all(axis=1)
             if cand.any():
                 idx = np.flatnonzero(cand)
-                inner = np.asarray(mesh.contains(p[idx]), bool)
-                on = _on_surface(mesh, p[idx])
-                hit[idx] = inner | on
+                hit[idx] = _soup_inside(mesh, p[idx])
         return hit
 
     def segments_clear(self, a, b):
@@ -291,8 +289,7 @@ class World:
                 hit = _segments_hit_triangles(a[idx], b[idx], tri)
                 rest = idx[~hit]
                 if rest.size:
-                    hit_in = np.asarray(mesh.contains(a[rest]), bool)
-                    blocked[rest[hit_in]] = True
+                    blocked[rest[_soup_inside(mesh, a[rest])]] = True
                 blocked[idx[hit]] = True
         return ~blocked
 
@@ -424,24 +421,37 @@ def _clip_hits(nrm, off, a, b):
 
 
 def _segments_hit_triangles(a, b, tri):
-    """Test whether segment a->b (N,3) touches any triangle (T,3,3) (Moller-Trumbore)."""
+    """
+    Test whether segment a->b (N,3) touches any triangle (T,3,3) (Moller-Trumbore).
+
+    Closed and division-free: u, v, t are compared through their numerators against det, so
+    edges and vertices are hit exactly when the products are exact (small integer or dyadic
+    coordinates). A segment coplanar with a triangle (det = 0) is left to the triangles of the
+    neighbouring faces and to the containment test of a.
+    """
     out = np.zeros(len(a), bool)
     v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    for s in range(0, len(a), max(1, _CHUNK_PAIRS // max(1, len(tri)))):
-        sa = a[s:s + _CHUNK_PAIRS // len(tri) + 1]
-        d = b[s:s + len(sa)] - sa
+    step = max(1, _CHUNK_PAIRS // max(1, len(tri)))
+    for s in range(0, len(a), step):
+        sa = a[s:s + step]
+        d = b[s:s + step] - sa
         pvec = np.cross(d[:, None], e2[None])
         det = np.einsum('ntk,tk->nt', pvec, e1)
         tvec = sa[:, None] - v0[None]
         qvec = np.cross(tvec, e1[None])
-        with np.errstate(divide='ignore', invalid='ignore'):
-            inv = 1.0 / det
-            u = np.einsum('ntk,ntk->nt', tvec, pvec) * inv
-            v = np.einsum('nk,ntk->nt', d, qvec) * inv
-            t = np.einsum('ntk,tk->nt', qvec, e2) * inv
-        hit = (det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+        sgn = np.sign(det)
+        det = det * sgn
+        u = np.einsum('ntk,ntk->nt', tvec, pvec) * sgn
+        v = np.einsum('nk,ntk->nt', d, qvec) * sgn
+        t = np.einsum('ntk,tk->nt', qvec, e2) * sgn
+        hit = (det > 0) & (u >= 0) & (v >= 0) & (u + v <= det) & (t >= 0) & (t <= det)
         out[s:s + len(sa)] = hit.any(axis=1)
     return out
+
+
+def _soup_inside(mesh, p):
+    """Return True where p is inside or on the surface of a (non-convex) watertight mesh."""
+    return np.asarray(mesh.contains(p), bool) | _on_surface(mesh, p)
 
 
 def _on_surface(mesh, p):

@@ -1,0 +1,208 @@
+"""LoS world: exact closed-set segment tests against an analytic (rational) box reference."""
+
+from fractions import Fraction
+import pathlib
+
+from hypothesis import given, HealthCheck, settings, strategies as st
+import numpy as np
+import pytest
+import shapely
+import trimesh
+
+from risouav_planner.errors import RisouavError
+from risouav_planner.world import _prism_mesh, World
+
+MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
+
+
+def seg_meets_box(a, b, lo, hi):
+    """Exact reference: does the closed segment a-b meet the closed box [lo, hi]? (rationals)."""
+    t0, t1 = Fraction(0), Fraction(1)
+    for k in range(3):
+        ak, bk = Fraction(a[k]), Fraction(b[k])
+        lk, hk = Fraction(lo[k]), Fraction(hi[k])
+        d = bk - ak
+        if d == 0:
+            if ak < lk or ak > hk:
+                return False
+            continue
+        ta, tb = (lk - ak) / d, (hk - ak) / d
+        t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+        if t0 > t1:
+            return False
+    return True
+
+
+coord = st.integers(-12, 12)
+point = st.tuples(coord, coord, st.integers(0, 12))
+
+
+@st.composite
+def box(draw):
+    x0, y0 = draw(st.integers(-8, 6)), draw(st.integers(-8, 6))
+    return (x0, y0, x0 + draw(st.integers(1, 6)), y0 + draw(st.integers(1, 6)),
+            draw(st.integers(1, 10)))
+
+
+def _ref(a, b, boxes):
+    return np.array([not any(seg_meets_box(p, q, bx[:2] + (0,), bx[2:4] + (bx[4],))
+                             for bx in boxes) for p, q in zip(a, b)])
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(box(), min_size=1, max_size=4), st.lists(st.tuples(point, point), min_size=1,
+                                                        max_size=40))
+def test_segments_match_exact_box_reference(boxes, segs):
+    # integer coordinates make grazing (corners, edges, faces, endpoints on walls) common
+    w = World.from_boxes(boxes)
+    a = np.array([s[0] for s in segs], float)
+    b = np.array([s[1] for s in segs], float)
+    np.testing.assert_array_equal(w.segments_clear(a, b), _ref(segs and [s[0] for s in segs],
+                                                               [s[1] for s in segs], boxes))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(point, point), min_size=1, max_size=40))
+def test_non_convex_footprint_and_mesh_match_reference(segs):
+    # L-shape = union of two boxes; as a footprint (triangulated convex pieces) and as a
+    # non-convex watertight mesh (triangle soup + containment)
+    boxes = [(-4, -4, 4, -1, 7), (-4, -1, -1, 5, 7)]
+    ring = [(-4, -4), (4, -4), (4, -1), (-1, -1), (-1, 5), (-4, 5)]
+    v, f = _prism_mesh(shapely.Polygon(ring), 7.0)
+    mesh = trimesh.Trimesh(v, f, process=True)
+    assert mesh.is_watertight and not mesh.is_convex
+    a = np.array([s[0] for s in segs], float)
+    b = np.array([s[1] for s in segs], float)
+    ref = _ref([s[0] for s in segs], [s[1] for s in segs], boxes)
+    poly_world = World.from_polygons([ring], [7.0])
+    np.testing.assert_array_equal(poly_world.segments_clear(a, b), ref)
+    mesh_world = World(meshes=[mesh])
+    np.testing.assert_array_equal(mesh_world.segments_clear(a, b), ref)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0, 2 * np.pi), st.lists(st.tuples(point, point), min_size=1, max_size=30))
+def test_rotated_box_footprint_matches_rotated_reference(angle, segs):
+    # rotate segments into the box frame instead: the box is axis-aligned there
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    corners = np.array([[-3, -2], [3, -2], [3, 2], [-3, 2]], float) @ rot[:2, :2].T
+    w = World.from_polygons([corners], [6.0])
+    a = np.array([x[0] for x in segs], float)
+    b = np.array([x[1] for x in segs], float)
+    got = w.segments_clear(a, b)
+    ar, br = a @ rot, b @ rot        # world -> box frame
+    for i in range(len(a)):
+        # skip near-grazing cases where rotation rounding decides
+        d = _seg_box_distance(ar[i], br[i], np.array([-3, -2, 0.0]), np.array([3, 2, 6.0]))
+        if d > 1e-7:
+            assert got[i], (a[i], b[i])
+        elif d == 0.0 and _seg_box_depth(ar[i], br[i]) > 1e-7:
+            assert not got[i], (a[i], b[i])
+
+
+def _seg_box_distance(a, b, lo, hi, n=2001):
+    t = np.linspace(0, 1, n)[:, None]
+    p = a + t * (b - a)
+    return float(np.linalg.norm(p - np.clip(p, lo, hi), axis=1).min())
+
+
+def _seg_box_depth(a, b, n=2001):
+    t = np.linspace(0, 1, n)[:, None]
+    p = a + t * (b - a)
+    depth = np.minimum.reduce([p[:, 0] + 3, 3 - p[:, 0], p[:, 1] + 2, 2 - p[:, 1], p[:, 2],
+                               6 - p[:, 2]])
+    return float(depth.max())
+
+
+def test_grazing_cases_touching_counts_as_blocked():
+    w = World.from_boxes([(0, 0, 10, 10, 20), (30, 0, 30.001, 10, 20)])
+    cases = [
+        ((-5, -5, 5), (5, 5, 5), False),         # ends inside
+        ((-5, 5, 5), (5, -5, 5), False),         # passes through the corner edge (x=0, y=0)
+        ((-5, 5, 5), (5, -5.5, 5), True),        # misses the corner by a hair
+        ((-5, 0, 25), (5, 0, 15), False),        # grazes the top edge at (0, 0, 20)
+        ((-5, 0, 20), (15, 0, 20), False),       # slides along the top edge
+        ((-5, 5, 20.0000001), (15, 5, 20.0000001), True),   # just above the roof
+        ((-5, 5, 5), (0, 5, 5), False),          # ends exactly on the wall x = 0
+        ((-5, 5, 5), (-1e-9, 5, 5), True),       # ends just before the wall
+        ((25, 5, 5), (35, 5, 5), False),         # through the 1 mm thin building
+        ((2, 2, 2), (8, 8, 8), False),           # wholly inside
+        ((10, 10, 20), (10, 10, 20), False),     # a point on the corner
+        ((-1, -1, 30), (12, 12, 30), True),      # above everything
+    ]
+    a = np.array([c[0] for c in cases], float)
+    b = np.array([c[1] for c in cases], float)
+    np.testing.assert_array_equal(w.segments_clear(a, b), [c[2] for c in cases])
+    np.testing.assert_array_equal(w.segments_clear(b, a), [c[2] for c in cases])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(box(), min_size=1, max_size=3),
+       st.lists(st.tuples(st.floats(-12, 12), st.floats(-12, 12), st.floats(0, 12)),
+                min_size=1, max_size=20), st.floats(0.1, 3))
+def test_points_clear_matches_box_distance(boxes, pts, r):
+    w = World.from_boxes(boxes)
+    p = np.array(pts, float)
+    d = np.min([np.linalg.norm(p - np.clip(p, bx[:2] + (0,), bx[2:4] + (bx[4],)), axis=1)
+                for bx in boxes], axis=0)
+    got = w.points_clear(p, r)
+    decided = np.abs(d - r) > 1e-6
+    np.testing.assert_array_equal(got[decided], (d > r)[decided])
+    np.testing.assert_allclose(w.distance(p), d, atol=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(box(), min_size=1, max_size=3),
+       st.lists(st.tuples(point, point), min_size=1, max_size=15), st.floats(0.2, 2.5))
+def test_sweeps_clear_matches_sampled_capsule_distance(boxes, segs, r):
+    w = World.from_boxes(boxes)
+    a = np.array([s[0] for s in segs], float)
+    b = np.array([s[1] for s in segs], float)
+    got = w.sweeps_clear(a, b, r)
+    for i in range(len(a)):
+        d = min(_seg_box_distance(a[i], b[i], np.array(bx[:2] + (0,), float),
+                                  np.array(bx[2:4] + (bx[4],), float)) for bx in boxes)
+        step = np.linalg.norm(b[i] - a[i]) / 2000
+        if d > r + step + 1e-6:           # sampled distance overestimates by <= step
+            assert got[i]
+        elif d < r - 1e-6:
+            assert not got[i]
+
+
+def test_sweep_is_a_capsule_not_a_line():
+    w = World.from_boxes([(0, 0, 10, 10, 20)])
+    a, b = np.array([[-5.0, 11.0, 5.0]]), np.array([[15.0, 11.0, 5.0]])   # 1 m from the wall
+    assert w.segments_clear(a, b)[0]
+    assert w.sweeps_clear(a, b, 0.9)[0]
+    assert not w.sweeps_clear(a, b, 1.1)[0]
+    # diagonal past the corner (10, 10): distance 1 m at the closest point
+    c = 10 + np.sqrt(0.5)
+    a2, b2 = np.array([[c - 5, c + 5, 5.0]]), np.array([[c + 5, c - 5, 5.0]])
+    assert w.sweeps_clear(a2, b2, 0.99)[0] and not w.sweeps_clear(a2, b2, 1.01)[0]
+    # a capsule wholly inside a building is not free
+    assert not w.sweeps_clear(np.array([[2.0, 2, 2]]), np.array([[3.0, 3, 3]]), 0.5)[0]
+
+
+def test_dense_urban_world_bounds_and_queries():
+    from risouav_planner.scenario import load_scenario
+    s = load_scenario(MAPS / 'dense_urban')
+    lo, hi = s.world.bounds
+    assert lo[0] == -140 and hi[1] == 210 and 80 <= hi[2] <= 90
+    assert s.world.contains_xy(np.array([[0.0, 0.0], [400.0, 0.0]])).tolist() == [True, False]
+    # street canyon: along the y = 0 street at 5 m is free, across a block is not
+    a = np.array([[-100.0, 0, 5], [0, -100, 5]])
+    b = np.array([[300.0, 0, 5], [35, 100, 5]])
+    assert s.world.segments_clear(a, b).tolist() == [True, False]
+
+
+def test_bad_input_raises():
+    w = World.from_boxes([(0, 0, 1, 1, 1)])
+    with pytest.raises(RisouavError, match='finite'):
+        w.segments_clear(np.array([[np.nan, 0, 0]]), np.array([[1.0, 1, 1]]))
+    with pytest.raises(RisouavError, match=r'\(N, 3\)'):
+        w.points_clear(np.zeros((3, 2)), 1.0)
+    with pytest.raises(RisouavError, match='box 0'):
+        World.from_boxes([(0, 0, 0, 1, 1)])
+    with pytest.raises(RisouavError, match='no buildings'):
+        World([])
