@@ -50,15 +50,15 @@ def _ref(a, b, boxes):
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(box(), min_size=1, max_size=4), st.lists(st.tuples(point, point), min_size=1,
-                                                        max_size=40))
+@given(st.lists(box(), min_size=1, max_size=4),
+       st.lists(st.tuples(point, point), min_size=1, max_size=40))
 def test_segments_match_exact_box_reference(boxes, segs):
     # integer coordinates make grazing (corners, edges, faces, endpoints on walls) common
     w = World.from_boxes(boxes)
     a = np.array([s[0] for s in segs], float)
     b = np.array([s[1] for s in segs], float)
-    np.testing.assert_array_equal(w.segments_clear(a, b), _ref(segs and [s[0] for s in segs],
-                                                               [s[1] for s in segs], boxes))
+    ref = _ref([s[0] for s in segs], [s[1] for s in segs], boxes)
+    np.testing.assert_array_equal(w.segments_clear(a, b), ref)
 
 
 @settings(max_examples=100, deadline=None)
