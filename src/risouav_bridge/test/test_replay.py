@@ -20,7 +20,7 @@ TOPICS = ['/' + t for t in list(VOLATILE) + list(latched_messages())]
 
 
 def _source_bag(path):
-    """A log like the recorder writes: 5 volatile topics at 100 Hz and 2 latched ones."""
+    """Write a log like the recorder writes: 5 volatile topics at 100 Hz and 2 latched ones."""
     w = BagWriter(path)
     keys = {}
     for topic, (msg_type, msg) in latched_messages().items():
