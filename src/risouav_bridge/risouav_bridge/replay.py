@@ -51,7 +51,7 @@ def parse_remaps(items):
 
 
 def select(records, start, duration):
-    """Sort records by receive time and keep those within [first + start, first + start + duration)."""
+    """Sort records by receive time; keep [first + start, first + start + duration)."""
     records = sorted(records, key=lambda r: r.log_time)
     if not records:
         return records, 0
