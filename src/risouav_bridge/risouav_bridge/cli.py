@@ -22,6 +22,7 @@ COMMANDS = {
     'replay': ('risouav_bridge.replay', 'main'),
     'launch': ('risouav_bridge.launcher', 'main'),
     'mission': ('risouav_bridge.mission', 'main'),
+    'plan': ('risouav_planner.plan_cli', 'main'),
 }
 
 

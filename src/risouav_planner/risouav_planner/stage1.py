@@ -134,7 +134,7 @@ def _is_prime(n):
 
 
 def _primes_below(limit, count):
-    """The `count` largest primes below limit."""
+    """Return the `count` largest primes below limit."""
     out = []
     n = limit - 1
     while len(out) < count:
@@ -219,7 +219,7 @@ def _input_term(model, u):
 
 def _transition(model, ua, ub, t):
     """
-    The alpha_2 terms of (15) and the limits (14) for all (i, h, j), middle index first.
+    Evaluate the alpha_2 terms of (15) and the limits (14) for all (i, h, j), middle first.
 
     ua = U[k-1] (H, I, 4), ub = U[k] (I, J, 4); returns (I, H, J) float and bool, computed in
     place so that Q = 100 needs a handful of 8 MB tensors, laid out so that the count's matrix
@@ -350,7 +350,7 @@ def chain_energy(problem, model, chain):
 
 
 def _chains_block(problem, model, inputs, edges, idx):
-    """Validity and energy of the chains idx (n, K), with the reference functions."""
+    """Check and price the chains idx (n, K) with the reference functions."""
     times = np.asarray(problem.segment_times, dtype=float)
     n, k_steps = idx.shape
     prev_idx = np.zeros(n, dtype=int)
@@ -371,7 +371,7 @@ def _chains_block(problem, model, inputs, edges, idx):
 
 def brute_force_chains(problem, model, block=1 << 16):
     """
-    The paper's enumeration (Table I rows 8-12): every one of prod Q_k chains is built and checked.
+    Enumerate as the paper does (Table I rows 8-12): all prod Q_k chains, each checked.
 
     No pruning and no recursion: each chain's steps are checked against (1), (14) and the
     collision mask and its energy (15) is summed with the reference functions. Returns
@@ -437,7 +437,7 @@ REASONS = ('accepted', 'outside_map', 'altitude', 'inside_building', 'no_los_ru_
 
 
 def energy_model(scenario):
-    """EnergyModel of a scenario: the energy module's (13)-(15) with its limits and weights."""
+    """Bind the energy module's (13)-(15) to a scenario's limits and weights (EnergyModel)."""
     from risouav_planner import energy
     lim, es = scenario.limits, scenario.energy
     return EnergyModel(
@@ -468,7 +468,7 @@ class PoseCheck:
 
 def check_poses(scenario, positions, mt):
     """
-    LoS (4)/(11), SNR >= SNR_min and clearance for N UAV positions against MT positions mt.
+    Check LoS (4)/(11), SNR >= SNR_min and clearance of N UAV positions for MT positions mt.
 
     Each pose is served by the base station with the best SNR among those with LoS on both the
     BS-RIS and the RIS-MT link (multi-BS extension: the paper has one station). Checks run
@@ -544,7 +544,7 @@ class CandidateSet:
     accepted: np.ndarray        # indices into the draws, in acceptance order (the Q[k, q])
 
     def counts(self):
-        """Number of draws per reason."""
+        """Count the draws per reason."""
         out = {}
         for r in self.reasons:
             out[r] = out.get(r, 0) + 1

@@ -23,11 +23,18 @@ Departures from the paper, and why:
 - Heading from consecutive positions, as in the paper (Sec. III-B, Stage 2).
 """
 
+from dataclasses import dataclass
 import math
+import time
+from typing import List
 
 import numpy as np
 
 REACH_TOL = 1e-9
+SHARED_FRACTION = 0.5
+EXTRA_BATCHES = 20
+MIN_REACHABLE = 8
+THIN_BATCHES = 2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -36,7 +43,7 @@ REACH_TOL = 1e-9
 
 def reachable(p_prev, p_next, dt, v_max, u_max):
     """
-    True where p_next is reachable from p_prev within dt under eq. (1).
+    Tell where p_next is reachable from p_prev within dt under eq. (1).
 
     |Delta xy| <= V_max dt and |Delta z| <= U_max dt; p_prev (A, 3), p_next (B, 3) -> (A, B).
     """
@@ -127,7 +134,7 @@ def brute_force_horizon(start, positions, costs, dts, v_max, u_max):
 
 
 def independent_choice(costs):
-    """The paper's Table II rows 6-8 taken slot by slot: the minimum of (19) in each slot."""
+    """Choose as the paper's Table II rows 6-8, slot by slot: the minimum of (19) in each."""
     return np.array([int(np.argmin(c)) if len(c) else -1 for c in costs], dtype=int)
 
 
@@ -157,8 +164,387 @@ def wrap(a):
 
 
 def sample_ball(rng, centre, radius, n):
-    """n positions uniform in the ball of radius r around centre (Table II row 2)."""
+    """Draw n positions uniform in the ball of radius r around centre (Table II row 2)."""
     d = rng.normal(size=(n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     rad = radius * rng.random(n) ** (1.0 / 3.0)
     return np.asarray(centre, float) + d * rad[:, None]
+
+
+# ---------------------------------------------------------------------------------------------
+# the receding horizon on a scenario and a tube (Table II)
+
+
+@dataclass
+class SlotCandidates:
+    """Kept samples of one slot sphere S[k, eps]: positions, (19) cost, serving BS, SNR."""
+
+    positions: np.ndarray       # (n, 3)
+    cost: np.ndarray            # (n,)
+    bs_index: np.ndarray        # (n,)
+    snr: np.ndarray             # (n,) linear
+    drawn: int                  # samples drawn (B, plus the sphere centre)
+
+
+@dataclass
+class Horizon:
+    """
+    One receding-horizon solution: H slots from the UAV's current position and route time.
+
+    Per slot s: grid index and (k, eps), schedule time t, position, heading (from consecutive
+    positions), velocity and yaw-rate feed-forward (the step into the slot), ambulance
+    position, serving BS, linear SNR, LoS flags of both links, eq. (19) cost, reached (the step
+    into the slot respects V_max/U_max), valid (LoS and SNR >= SNR_min held). Also the paper's
+    independent per-slot choice and its speed violations, and the handovers between slots.
+    """
+
+    slot_index: np.ndarray
+    k: np.ndarray
+    eps: np.ndarray
+    t: np.ndarray
+    positions: np.ndarray
+    yaws: np.ndarray
+    velocities: np.ndarray
+    yaw_rates: np.ndarray
+    mt_positions: np.ndarray
+    bs_ids: List[str]
+    snr: np.ndarray
+    los_bs_ru: np.ndarray
+    los_ru_mt: np.ndarray
+    cost: np.ndarray
+    reached: np.ndarray
+    valid: np.ndarray
+    handovers: List[dict]
+    independent_positions: np.ndarray
+    independent_cost: np.ndarray
+    independent_violations: np.ndarray
+    runtime_s: float = 0.0
+
+    @property
+    def done(self):
+        """Tell whether the route has no slot left ahead of route_time."""
+        return len(self.t) == 0
+
+    @property
+    def feasible(self):
+        """Every slot reachable from the previous one and valid (LoS, SNR >= SNR_min)."""
+        return bool(self.reached.all() and self.valid.all())
+
+
+def slot_grid(tube, slots_per_segment):
+    """
+    Table II row 1: E slots per tube segment Phi[k] on the route's schedule.
+
+    Returns k (G,), eps (G,), t (G,) and the slot spheres' centres (G, 3), on the straight line
+    between the tube's sphere centres (slot eps = E of segment k is the sphere S[k, q_k]).
+    """
+    key = ('grid', slots_per_segment)
+    if key not in tube.slot_cache:
+        e = int(slots_per_segment)
+        k_seg = tube.num_segments
+        k = np.repeat(np.arange(1, k_seg + 1), e)
+        eps = np.tile(np.arange(1, e + 1), k_seg)
+        f = eps / e
+        t = tube.times[k - 1] + f * (tube.times[k] - tube.times[k - 1])
+        c = tube.centres[k - 1] + f[:, None] * (tube.centres[k] - tube.centres[k - 1])
+        tube.slot_cache[key] = (k, eps, t, c)
+    return tube.slot_cache[key]
+
+
+def _route_key(route):
+    return (np.asarray(route.route_points).tobytes(), np.asarray(route.segment_times).tobytes())
+
+
+def slot_candidates(scenario, tube, route, g, rng, samples_per_slot):
+    """
+    Table II rows 2-7 for grid slot g: B samples in S[k, eps] plus its centre, kept by (11).
+
+    Each sample is uniform in the slot's sphere, but a fraction SHARED_FRACTION of them uses
+    offsets from the centre drawn once per tube and shared by all slots (common random
+    numbers): each such offset traces a parallel copy of the tube's centre line, which Stage 1
+    made flyable, so that the reachability constraint has flyable chains to choose from
+    (independent samples one slot apart are rarely within V_max dt of each other). Cached on
+    the tube (per route and B), so that a receding horizon samples each slot once.
+    """
+    from risouav_planner.stage1 import check_poses
+    key = ('slot', g, samples_per_slot, _route_key(route))
+    hit = tube.slot_cache.get(key)
+    if hit is not None:
+        return hit
+    _, _, t, c = slot_grid(tube, scenario.planner.slots_per_segment)
+    okey = ('offsets', samples_per_slot)
+    if okey not in tube.slot_cache:
+        tube.slot_cache[okey] = sample_ball(rng, np.zeros(3), tube.radius,
+                                            int(samples_per_slot * SHARED_FRACTION))
+    shared = tube.slot_cache[okey]
+    fresh = sample_ball(rng, c[g], tube.radius, samples_per_slot - len(shared))
+    pts = np.vstack([c[g][None], c[g] + shared, fresh])
+    mt = _mt_at(scenario, route, t[g])
+    chk = check_poses(scenario, pts, mt)
+    ok = chk.valid
+    out = SlotCandidates(pts[ok], chk.cost[ok], chk.bs_index[ok], chk.snr[ok], len(pts))
+    extra = 0
+    while len(out.positions) == 0 and extra < EXTRA_BATCHES:
+        # as Stage 1 keeps drawing: a slot whose B samples all fail (11) draws B more
+        pts = sample_ball(rng, c[g], tube.radius, samples_per_slot)
+        chk = check_poses(scenario, pts, mt)
+        ok = chk.valid
+        out = SlotCandidates(pts[ok], chk.cost[ok], chk.bs_index[ok], chk.snr[ok],
+                             out.drawn + len(pts))
+        extra += 1
+    tube.slot_cache[key] = out
+    return out
+
+
+def prepare_slots(scenario, tube, route, rng, samples_per_slot=None):
+    """
+    Sample every grid slot and the grid-to-grid reachability ahead of the flight.
+
+    The route is known before take-off, so the online node can do this once when the tube
+    arrives; solve_horizon then only runs the DP. While going forward it tracks which samples
+    can be reached from the start (the UAV starts at one point, so early slots have few). A
+    slot with fewer than MIN_REACHABLE reachable kept samples gets extra samples drawn inside
+    its sphere within reach (V_max dt, U_max dt) of reachable samples of the previous slot, in
+    rounds of B: THIN_BATCHES rounds, or up to EXTRA_BATCHES while none is reachable (the
+    tube's straight line lost LoS, say). This grows the set of flyable chains forward like the
+    paper's RRT. Returns the time taken (s).
+    """
+    from risouav_planner.stage1 import check_poses
+    t0 = time.perf_counter()
+    b = int(samples_per_slot or scenario.planner.samples_per_slot)
+    lim = scenario.limits
+    _, _, tt, cc = slot_grid(tube, scenario.planner.slots_per_segment)
+    prev_pos = tube.centres[0].reshape(1, 3)
+    fwd = np.ones(1, dtype=bool)
+    t_prev = float(tube.times[0])
+    for g in range(len(tt)):
+        cur = slot_candidates(scenario, tube, route, g, rng, b)
+        dt = tt[g] - t_prev
+        mat = reachable(prev_pos, cur.positions, dt, lim.v_max, lim.u_max)
+        now = (fwd[:, None] & mat).any(axis=0)
+        rounds = 0
+        while fwd.any() and ((not now.any() and rounds < EXTRA_BATCHES)
+                             or (now.sum() < MIN_REACHABLE and rounds < THIN_BATCHES)):
+            src = prev_pos[fwd][rng.permutation(int(fwd.sum()))[:8]]
+            n = max(1, b // len(src))
+            ang = rng.uniform(-np.pi, np.pi, (len(src), n))
+            rad = 0.999 * lim.v_max * dt * np.sqrt(rng.random((len(src), n)))
+            dz = 0.999 * lim.u_max * dt * rng.uniform(-1, 1, (len(src), n))
+            q = (src[:, None, :] + np.stack([rad * np.cos(ang), rad * np.sin(ang), dz],
+                                            axis=-1)).reshape(-1, 3)
+            q = q[np.linalg.norm(q - cc[g], axis=1) <= tube.radius]
+            if len(q):
+                chk = check_poses(scenario, q, _mt_at(scenario, route, tt[g]))
+                ok = chk.valid
+                cur = SlotCandidates(np.vstack([cur.positions, q[ok]]),
+                                     np.concatenate([cur.cost, chk.cost[ok]]),
+                                     np.concatenate([cur.bs_index, chk.bs_index[ok]]),
+                                     np.concatenate([cur.snr, chk.snr[ok]]), cur.drawn + len(q))
+                tube.slot_cache[('slot', g, b, _route_key(route))] = cur
+                mat = reachable(prev_pos, cur.positions, dt, lim.v_max, lim.u_max)
+                now = (fwd[:, None] & mat).any(axis=0)
+            rounds += 1
+        if g > 0:
+            tube.slot_cache[('reach', g, b, _route_key(route))] = mat
+        prev_pos, fwd, t_prev = cur.positions, now, tt[g]
+    return time.perf_counter() - t0
+
+
+def _mt_at(scenario, route, t):
+    xy = route.position_at(t)
+    return np.array([xy[0], xy[1], scenario.mt_height])
+
+
+def _grid_reach(scenario, tube, route, g, samples_per_slot, a, b):
+    """Return the (cached) reachability between kept samples of grid slots g-1 -> g."""
+    key = ('reach', g, samples_per_slot, _route_key(route))
+    hit = tube.slot_cache.get(key)
+    if hit is None:
+        _, _, t, _ = slot_grid(tube, scenario.planner.slots_per_segment)
+        hit = reachable(a, b, t[g] - t[g - 1], scenario.limits.v_max, scenario.limits.u_max)
+        tube.slot_cache[key] = hit
+    return hit
+
+
+def _dp_cached(start, cands, dts, reach_mats, v_max, u_max):
+    """horizon_dp with the grid-to-grid reachability matrices given (first step computed)."""
+    h = len(cands)
+    pos = [c.positions for c in cands]
+    cost = [c.cost for c in cands]
+    if any(len(p) == 0 for p in pos):
+        return horizon_dp(start, pos, cost, dts, v_max, u_max)
+    best = np.zeros(1)
+    back = []
+    for s in range(h):
+        ok = (reachable(np.asarray(start, float).reshape(1, 3), pos[0], dts[0], v_max, u_max)
+              if s == 0 else reach_mats[s])
+        tot = np.where(ok, best[:, None], np.inf)
+        arg = np.argmin(tot, axis=0)
+        new = tot[arg, np.arange(len(pos[s]))]
+        if not np.isfinite(new).any():
+            return horizon_dp(start, pos, cost, dts, v_max, u_max)
+        back.append(arg)
+        best = new + cost[s]
+    idx = np.empty(h, dtype=int)
+    j = int(np.argmin(best))
+    for s in range(h - 1, -1, -1):
+        idx[s] = j
+        j = int(back[s][j])
+    return idx, np.ones(h, dtype=bool)
+
+
+def solve_horizon(scenario, tube, route, uav_position, route_time, rng, horizon_slots=None,
+                  uav_yaw=None, samples_per_slot=None):
+    """
+    Receding-horizon Stage 2 (Table II) from the UAV's current position and the route time.
+
+    route_time: the ambulance's progress on the route's schedule (s since R[0] on schedule);
+    the horizon is the next horizon_slots (default E) grid slots at least half a slot ahead.
+    Within it, the exact DP minimises the sum of (19) with consecutive positions reachable
+    under V_max/U_max (a departure from the paper's independent choice, which is computed too).
+    A slot with no kept sample falls back to its sphere centre, flagged not valid.
+    """
+    t0 = time.perf_counter()
+    e = scenario.planner.slots_per_segment
+    b = int(samples_per_slot or scenario.planner.samples_per_slot)
+    h = int(horizon_slots or e)
+    kk, eps, tt, cc = slot_grid(tube, e)
+    dur = np.diff(np.concatenate([[tube.times[0]], tt]))
+    ahead = np.flatnonzero(tt - route_time >= 0.5 * dur)
+    sel = ahead[:h]
+    start = np.asarray(uav_position, float).reshape(3)
+    lim = scenario.limits
+    cands = [slot_candidates(scenario, tube, route, int(g), rng, b) for g in sel]
+    dts = np.diff(np.concatenate([[route_time], tt[sel]]))
+    mats = [None] + [_grid_reach(scenario, tube, route, int(g), b, cands[s].positions,
+                                 cands[s + 1].positions)
+                     for s, g in enumerate(sel[1:])]
+    idx, reached = _dp_cached(start, cands, dts, mats, lim.v_max, lim.u_max)
+    n = len(sel)
+    pos = np.empty((n, 3))
+    cost = np.full(n, np.inf)
+    snr = np.zeros(n)
+    bsi = np.full(n, -1)
+    valid = idx >= 0
+    for s in range(n):
+        if idx[s] >= 0:
+            c = cands[s]
+            pos[s], cost[s], snr[s], bsi[s] = (c.positions[idx[s]], c.cost[idx[s]],
+                                               c.snr[idx[s]], c.bs_index[idx[s]])
+        else:
+            pos[s] = cc[sel[s]]
+    mt = np.array([_mt_at(scenario, route, t) for t in tt[sel]]).reshape(-1, 3)
+    los_bs = valid.copy()
+    los_mt = valid.copy()
+    if (~valid).any():
+        from risouav_planner.stage1 import check_poses
+        bad = np.flatnonzero(~valid)
+        chk = check_poses(scenario, pos[bad], mt[bad])
+        los_bs[bad], los_mt[bad] = chk.los_bs_ru, chk.los_ru_mt
+        bsi[bad], snr[bad], cost[bad] = chk.bs_index, chk.snr, chk.cost
+    yaw0 = tube.yaws[0] if uav_yaw is None else uav_yaw
+    yaws = headings(start, pos, yaw0)
+    prev = np.vstack([start[None], pos[:-1]]) if n else np.zeros((0, 3))
+    vel = (pos - prev) / dts[:, None] if n else np.zeros((0, 3))
+    yaw_rates = wrap(np.diff(np.concatenate([[yaw0], yaws]))) / dts if n else np.zeros(0)
+    ids = [scenario.base_stations[i].id if i >= 0 else '' for i in bsi]
+    handovers = [{'slot_index': int(sel[s]), 't': float(tt[sel[s]]), 'from': ids[s - 1],
+                  'to': ids[s]} for s in range(1, n) if ids[s] != ids[s - 1]]
+    ind = independent_choice([c.cost for c in cands])
+    ind_pos = np.array([cands[s].positions[j] if j >= 0 else cc[sel[s]]
+                        for s, j in enumerate(ind)]).reshape(-1, 3)
+    ind_cost = np.array([cands[s].cost[j] if j >= 0 else np.inf for s, j in enumerate(ind)])
+    ind_viol = speed_violations(start, ind_pos, dts, lim.v_max, lim.u_max) if n else \
+        np.zeros(0, bool)
+    return Horizon(
+        slot_index=sel, k=kk[sel], eps=eps[sel], t=tt[sel], positions=pos, yaws=yaws,
+        velocities=vel, yaw_rates=yaw_rates, mt_positions=mt, bs_ids=ids, snr=snr,
+        los_bs_ru=los_bs, los_ru_mt=los_mt, cost=cost, reached=reached, valid=valid,
+        handovers=handovers, independent_positions=ind_pos, independent_cost=ind_cost,
+        independent_violations=ind_viol, runtime_s=time.perf_counter() - t0)
+
+
+@dataclass
+class Trajectory:
+    """Stage 2 over the whole route: the first slot of each receding horizon, committed."""
+
+    horizons: List[Horizon]
+    slot_index: np.ndarray
+    k: np.ndarray
+    eps: np.ndarray
+    t: np.ndarray
+    positions: np.ndarray
+    yaws: np.ndarray
+    mt_positions: np.ndarray
+    bs_ids: List[str]
+    snr: np.ndarray
+    los_bs_ru: np.ndarray
+    los_ru_mt: np.ndarray
+    cost: np.ndarray
+    reached: np.ndarray
+    valid: np.ndarray
+    handovers: List[dict]
+    runtime_per_slot_s: np.ndarray
+    independent_positions: np.ndarray
+    independent_cost: np.ndarray
+    speed_violations_unconstrained: int
+    exact_cost: float
+    prepare_s: float
+    samples_per_slot: int
+
+
+def run_stage2(scenario, tube, rng, route=None, progress=None, horizon_slots=None,
+               samples_per_slot=None):
+    """
+    Fly the receding horizon over the whole route on schedule: solve, commit slot 1, advance.
+
+    Also the paper's independent choice over all slots (Table II rows 6-8 slot by slot) and how
+    often it breaks V_max/U_max, and the exact whole-route DP optimum of (19) (the best any
+    horizon could do with reachability), to show what the constraint costs.
+    """
+    route = route or tube.route
+    say = progress or (lambda msg: None)
+    e = scenario.planner.slots_per_segment
+    b = int(samples_per_slot or scenario.planner.samples_per_slot)
+    _, _, tt, cc = slot_grid(tube, e)
+    say('stage 2: sampling the slots')
+    prep = prepare_slots(scenario, tube, route, rng, b)
+    pos = tube.centres[0].copy()
+    yaw = float(tube.yaws[0])
+    tau = float(tube.times[0])
+    hs = []
+    for g in range(len(tt)):
+        hz = solve_horizon(scenario, tube, route, pos, tau, rng, horizon_slots, yaw, b)
+        hs.append(hz)
+        pos, yaw, tau = hz.positions[0].copy(), float(hz.yaws[0]), float(hz.t[0])
+        if g % max(1, len(tt) // 10) == 0:
+            say(f'stage 2: slot {g + 1}/{len(tt)} ({hz.runtime_s * 1e3:.1f} ms)')
+
+    def first(attr):
+        return np.array([getattr(h, attr)[0] for h in hs])
+
+    ids = [h.bs_ids[0] for h in hs]
+    handovers = [{'slot_index': int(hs[s].slot_index[0]), 't': float(hs[s].t[0]),
+                  'from': ids[s - 1], 'to': ids[s]} for s in range(1, len(hs))
+                 if ids[s] != ids[s - 1]]
+    cands = [slot_candidates(scenario, tube, route, g, rng, b) for g in range(len(tt))]
+    dts = np.diff(np.concatenate([[tube.times[0]], tt]))
+    ind = independent_choice([c.cost for c in cands])
+    ind_pos = np.array([cands[g].positions[j] if j >= 0 else cc[g] for g, j in enumerate(ind)])
+    ind_cost = np.array([cands[g].cost[j] if j >= 0 else np.inf for g, j in enumerate(ind)])
+    viol = speed_violations(tube.centres[0], ind_pos, dts, scenario.limits.v_max,
+                            scenario.limits.u_max)
+    idx, reached = horizon_dp(tube.centres[0], [c.positions for c in cands],
+                              [c.cost for c in cands], dts, scenario.limits.v_max,
+                              scenario.limits.u_max)
+    exact = float(sum(cands[g].cost[j] for g, j in enumerate(idx) if j >= 0)) \
+        if reached.all() else math.inf
+    return Trajectory(
+        horizons=hs, slot_index=first('slot_index'), k=first('k'), eps=first('eps'),
+        t=first('t'), positions=first('positions'), yaws=first('yaws'),
+        mt_positions=first('mt_positions'), bs_ids=ids, snr=first('snr'),
+        los_bs_ru=first('los_bs_ru'), los_ru_mt=first('los_ru_mt'), cost=first('cost'),
+        reached=first('reached'), valid=first('valid'), handovers=handovers,
+        runtime_per_slot_s=np.array([h.runtime_s for h in hs]), independent_positions=ind_pos,
+        independent_cost=ind_cost, speed_violations_unconstrained=int(viol.sum()),
+        exact_cost=exact, prepare_s=prep, samples_per_slot=b)

@@ -15,7 +15,7 @@ def _wrap(a):
 def _paper_model(alpha_1=1.0, alpha_2=0.5, literal_sum=False, v_max=12.0, u_max=8.0,
                  w_max=np.pi / 6, v_dot_max=3.0, u_dot_max=2.0, w_dot_max=0.5, from_hover=True,
                  accel_literal=False):
-    """An independent statement of (13), (1), (14), (15), written from the paper."""
+    """State (13), (1), (14), (15) independently, written from the paper."""
     def segment_inputs(pa, ya, pb, yb, t):
         d = (np.asarray(pb) - np.asarray(pa)) / t
         w = _wrap(np.asarray(yb) - np.asarray(ya)) / t
