@@ -5,7 +5,7 @@ ENV := source $(WS)/env.sh &&
 OUT ?= out/demo
 PYTEST_ARGS ?=
 
-.PHONY: bootstrap demo test bench clean
+.PHONY: bootstrap demo test test-container bench clean
 
 bootstrap:
 	@$(WS)/bootstrap.sh
@@ -15,6 +15,11 @@ demo: bootstrap
 
 test: bootstrap
 	@$(ENV) python -m pytest $(PYTEST_ARGS)
+
+# Builds the image (buildah, chroot isolation) and flies a mission against the vehicle in it.
+test-container: bootstrap
+	@docker/build_image.sh risouav:latest
+	@$(ENV) RISOUAV_CONTAINER_TESTS=1 python -m pytest -m container test/test_container.py
 
 bench: bootstrap
 	@$(ENV) python bench/run.py

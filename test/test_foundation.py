@@ -65,6 +65,8 @@ def test_node_executable_starts_and_stops_on_sigint(executable, ros_domain, tmp_
     args = [executable]
     if executable == 'mavlink_bridge':
         args += ['--ros-args', '-p', 'connection:=udpin:127.0.0.1:0']
+    if executable == 'beamformer':
+        args += ['--ros-args', '-p', f'scenario:={ROOT}/maps/dense_urban']
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     deadline = time.monotonic() + 20
