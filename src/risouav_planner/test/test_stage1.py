@@ -165,3 +165,118 @@ def test_dp_equals_brute_force_with_the_energy_module(seed):
     assert sol.valid_chains == count
     if count:
         assert math.isclose(sol.energy, best, rel_tol=1e-9, abs_tol=1e-9)
+
+
+# ------------------------------------------------------------------ the planner on dense_urban
+
+MAPS = __import__('pathlib').Path(__file__).resolve().parents[3] / 'maps'
+
+
+@pytest.fixture(scope='module')
+def dense():
+    from risouav_planner.scenario import load_scenario
+    scenario = load_scenario(MAPS / 'dense_urban')
+    tube = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed))
+    return scenario, tube
+
+
+def test_dense_urban_tube_is_valid_by_independent_checks(dense):
+    from risouav_planner import channel, energy
+    scenario, tube = dense
+    w, lim = scenario.world, scenario.limits
+    k_seg = len(scenario.route.segment_times)
+    assert tube.centres.shape == (k_seg + 1, 3) and len(tube.inputs) == k_seg
+    assert np.allclose(tube.centres[0], scenario.uav_start)
+    c = tube.centres[1:]
+    mt = scenario.route_points_3d[1:]
+    bs = scenario.base_stations[0]
+    assert w.segments_clear(np.broadcast_to(bs.position, c.shape), c).all()
+    assert w.segments_clear(c, mt).all()
+    assert w.points_clear(c, lim.clearance).all()
+    assert ((c[:, 2] >= lim.z_min) & (c[:, 2] <= lim.z_max)).all()
+    snr = channel.snr_coherent(c, mt, bs.position, bs.tx_power_dbm, scenario.channel)
+    assert (10 * np.log10(snr) >= scenario.channel.snr_min_db).all()
+    # the spheres of the chosen candidates do not overlap
+    d = np.linalg.norm(c[:, None] - c[None], axis=2) + np.eye(len(c)) * 1e9
+    assert d.min() >= 2 * tube.radius
+    # flight between consecutive spheres: collision-free, inputs (13), limits (1), (14)
+    a, b = tube.centres[:-1], tube.centres[1:]
+    assert w.sweeps_clear(a, b, lim.clearance).all()
+    times = scenario.route.segment_times
+    u = energy.segment_inputs(a, tube.yaws[:-1], b, tube.yaws[1:], times)
+    assert np.allclose(u, tube.inputs)
+    assert energy.speed_ok(u, lim).all()
+    prev = np.vstack([np.zeros((1, 4)), u[:-1]])
+    assert energy.accel_ok(prev, u, times, lim).all()
+    e = energy.step_energy(prev, u, times, scenario.energy).sum()
+    assert math.isclose(e, tube.energy, rel_tol=1e-9)
+    assert tube.energy_joules > 0 and tube.valid_chains >= 1
+
+
+def test_dense_urban_dp_matches_enumeration(dense):
+    """On the real candidates the DP's minimum and count equal the paper's enumeration."""
+    _, tube = dense
+    energies, chains = stage1.valid_chain_energies(tube.problem, tube.model)
+    assert len(energies) == tube.valid_chains
+    assert math.isclose(energies.min(), tube.energy, rel_tol=1e-9)
+    assert (chains[np.argmin(energies)] == tube.chain).all()
+
+
+def test_candidates_record_why_they_were_rejected(dense):
+    scenario, tube = dense
+    for c in tube.candidates:
+        assert len(c.accepted) == scenario.planner.samples_per_point
+        assert set(c.reasons) <= set(stage1.REASONS)
+        rej = [i for i, r in enumerate(c.reasons) if r == 'no_los_ru_mt']
+        mt = scenario.route_points_3d[c.k]
+        if rej:
+            assert not scenario.world.segments_clear(
+                c.positions[rej], np.broadcast_to(mt, (len(rej), 3))).any()
+    assert sum(c.counts().get('overlap', 0) for c in tube.candidates) > 0
+
+
+def test_same_seed_same_tube(dense):
+    scenario, tube = dense
+    again = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed))
+    assert np.array_equal(again.centres, tube.centres) and again.energy == tube.energy
+    other = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed + 1))
+    assert not np.array_equal(other.centres, tube.centres)
+
+
+def test_infeasible_speed_names_the_segment(dense):
+    from dataclasses import replace
+    from risouav_planner.errors import RisouavError
+    scenario, _ = dense
+    slow = replace(scenario, limits=replace(scenario.limits, v_max=1.0))
+    with pytest.raises(RisouavError, match=r'segment 1 .*speed limits') as exc:
+        stage1.plan_tube(slow, retries=1)
+    assert 'after 2 attempts' in str(exc.value)
+
+
+def test_infeasible_snr_names_the_route_point(dense):
+    from dataclasses import replace
+    from risouav_planner.errors import RisouavError
+    scenario, _ = dense
+    deaf = replace(scenario, channel=replace(scenario.channel, snr_min_db=400.0),
+                   planner=replace(scenario.planner, max_draws=50))
+    with pytest.raises(RisouavError, match=r'route point R\[1\].*snr_below_min'):
+        stage1.plan_tube(deaf)
+
+
+def test_retry_with_more_samples_recovers():
+    """Tight acceleration limits fail with Q = 2 and succeed once the retry grows Q."""
+    from dataclasses import replace
+    from risouav_planner.errors import RisouavError
+    from risouav_planner.scenario import load_scenario
+    scenario = load_scenario(MAPS / 'dense_urban')
+    tight = replace(scenario, planner=replace(scenario.planner, samples_per_point=2))
+    found = None
+    for seed in range(6):
+        try:
+            stage1.plan_tube(tight, rng=np.random.default_rng(seed))
+        except RisouavError:
+            found = seed
+            break
+    assert found is not None
+    tube = stage1.plan_tube(tight, rng=np.random.default_rng(found), retries=3)
+    assert len(tube.attempts) >= 2 and tube.attempts[1]['samples_per_point'] == 4

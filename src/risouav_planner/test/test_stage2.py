@@ -68,3 +68,116 @@ def test_headings_follow_motion():
     path = np.array([[1.0, 0, 0], [1.0, 1.0, 0], [1.0, 1.0, 3.0]])
     yaw = stage2.headings(np.zeros(3), path, 0.3)
     assert np.allclose(yaw, [0.0, np.pi / 2, np.pi / 2])
+
+
+# ------------------------------------------------------------------ on dense_urban
+
+MAPS = __import__('pathlib').Path(__file__).resolve().parents[3] / 'maps'
+
+
+@pytest.fixture(scope='module')
+def flown():
+    from risouav_planner import stage1
+    from risouav_planner.scenario import load_scenario
+    scenario = load_scenario(MAPS / 'dense_urban')
+    rng = np.random.default_rng(scenario.planner.seed)
+    tube = stage1.plan_tube(scenario, rng=rng)
+    traj = stage2.run_stage2(scenario, tube, rng, samples_per_slot=200)
+    return scenario, tube, traj
+
+
+def test_dense_urban_trajectory_by_independent_checks(flown):
+    """LoS, SNR, schedule and the speed limits re-verified on the output positions."""
+    from risouav_planner import channel
+    scenario, tube, traj = flown
+    w, lim = scenario.world, scenario.limits
+    e = scenario.planner.slots_per_segment
+    k_seg = len(scenario.route.segment_times)
+    assert len(traj.t) == k_seg * e
+    t_expect = np.concatenate([scenario.route.times[k - 1] + np.arange(1, e + 1) / e
+                               * scenario.route.segment_times[k - 1]
+                               for k in range(1, k_seg + 1)])
+    assert np.allclose(traj.t, t_expect)
+    mt = scenario.mt_position(traj.t)
+    assert np.allclose(traj.mt_positions, mt)
+    p = traj.positions
+    bs = scenario.base_stations[0]
+    assert w.segments_clear(np.broadcast_to(bs.position, p.shape), p).all()
+    assert w.segments_clear(p, mt).all()
+    assert w.points_clear(p, lim.clearance).all()
+    snr = channel.snr_coherent(p, mt, bs.position, bs.tx_power_dbm, scenario.channel)
+    assert (10 * np.log10(snr) >= scenario.channel.snr_min_db).all()
+    assert np.allclose(snr, traj.snr)
+    # in its slot's sphere
+    _, _, _, centres = stage2.slot_grid(tube, e)
+    assert (np.linalg.norm(p - centres, axis=1) <= tube.radius + 1e-9).all()
+    # reachable step by step from the start under V_max and U_max
+    steps = np.diff(np.vstack([tube.centres[:1], p]), axis=0)
+    dt = np.diff(np.concatenate([[0.0], traj.t]))
+    assert (np.hypot(steps[:, 0], steps[:, 1]) <= lim.v_max * dt + 1e-6).all()
+    assert (np.abs(steps[:, 2]) <= lim.u_max * dt + 1e-6).all()
+    assert traj.reached.all() and traj.valid.all()
+
+
+def test_dense_urban_independent_choice_breaks_speed_and_dp_pays(flown):
+    _, _, traj = flown
+    assert traj.speed_violations_unconstrained > 0
+    assert traj.cost.sum() >= traj.independent_cost.sum()
+    # the receding horizon is never better than the whole-route optimum under reachability
+    assert traj.cost.sum() >= traj.exact_cost * (1 - 1e-12)
+
+
+def test_receding_horizon_follows_late_ambulance(flown):
+    scenario, tube, traj = flown
+    rng = np.random.default_rng(1)
+    e = scenario.planner.slots_per_segment
+    at = traj.positions[49]              # the UAV where it was at slot 50 (t = 16.3 s)
+    on_time = stage2.solve_horizon(scenario, tube, tube.route, at, traj.t[49], rng,
+                                   samples_per_slot=200)
+    late = stage2.solve_horizon(scenario, tube, tube.route, at, traj.t[49] - 1.0, rng,
+                                samples_per_slot=200)
+    assert len(on_time.t) == e and on_time.slot_index[0] == 50
+    assert late.t[0] < on_time.t[0] and late.t[0] >= traj.t[49] - 1.0
+    for hz, now in ((on_time, traj.t[49]), (late, traj.t[49] - 1.0)):
+        assert hz.reached.all() and hz.valid.all()
+        mt = scenario.mt_position(hz.t)
+        assert np.allclose(hz.mt_positions, mt)
+        assert scenario.world.segments_clear(hz.positions, mt).all()
+        # velocity feed-forward: the step into each slot over its duration
+        dt = np.diff(np.concatenate([[now], hz.t]))
+        steps = np.diff(np.vstack([at[None], hz.positions]), axis=0)
+        assert np.allclose(hz.velocities * dt[:, None], steps)
+    done = stage2.solve_horizon(scenario, tube, tube.route, at, tube.route.duration, rng)
+    assert done.done
+
+
+def test_off_tube_start_is_flagged_not_hidden(flown):
+    scenario, tube, traj = flown
+    far = traj.positions[10] + np.array([40.0, 0.0, 0.0])
+    hz = stage2.solve_horizon(scenario, tube, tube.route, far, traj.t[10],
+                              np.random.default_rng(2), samples_per_slot=200)
+    assert not hz.reached[0]
+
+
+def test_two_base_stations_hand_over_to_the_best():
+    from dataclasses import replace
+    from risouav_planner import channel, stage1
+    from risouav_planner.scenario import BaseStation, load_scenario
+    scenario = load_scenario(MAPS / 'dense_urban')
+    far = BaseStation('bs1', np.array([300.0, 175.0, 80.0]), 30.0)
+    assert not scenario.world.inside(far.position[None])[0]
+    two = replace(scenario, base_stations=list(scenario.base_stations) + [far])
+    rng = np.random.default_rng(3)
+    tube = stage1.plan_tube(two, rng=rng)
+    traj = stage2.run_stage2(two, tube, rng, samples_per_slot=60)
+    assert {'bs0', 'bs1'} <= set(traj.bs_ids)
+    assert traj.handovers
+    p, mt = traj.positions, traj.mt_positions
+    for i, bs in enumerate(two.base_stations):
+        los = two.world.segments_clear(np.broadcast_to(bs.position, p.shape), p)
+        snr = channel.snr_coherent(p, mt, bs.position, bs.tx_power_dbm, two.channel)
+        served = np.array([b == bs.id for b in traj.bs_ids])
+        assert los[served].all()
+        # no station with LoS gives a better SNR than the serving one
+        better = los & (snr > traj.snr * (1 + 1e-9))
+        assert not better.any(), i
