@@ -132,11 +132,20 @@ def reflected_gain(uav, yaw, mt, bs, phase_shifts, channel_settings, model=None)
     """
     Compute the reflected channel g_RUMT^H Theta g_BSRU (N,) complex, the RIS term of eq. (8).
 
-    phase_shifts (M,) or (N, M): vartheta_m of Theta = diag(e^{j vartheta_m}).
+    phase_shifts (M,) or (N, M): vartheta_m of Theta = diag(e^{j vartheta_m}). Computed as
+    a_BSRU a_RUMT sum_m e^{j(vartheta_m + 2 pi d m (phi_RUMT - phi_BSRU) / lambda)}, the same
+    product as (6)-(8) with one complex exponential per element instead of three.
     """
-    g_in, g_out = link_gains(uav, yaw, mt, bs, channel_settings, model)
-    theta = np.asarray(phase_shifts, float)
-    return np.sum(np.conj(g_out) * np.exp(1j * theta) * g_in, axis=-1)
+    cs = channel_settings
+    uav, mt, bs = _points(uav, mt, bs)
+    phi_in, phi_out = direction_cosines(uav, yaw, bs, mt, model or cs.heading_model)
+    d_in = np.linalg.norm(uav - bs, axis=1)
+    d_out = np.linalg.norm(mt - uav, axis=1)
+    amp = from_db(cs.rho_db) / np.sqrt((d_in * d_out) ** cs.gamma)
+    m = np.arange(cs.num_elements, dtype=float)
+    k = TWO_PI * cs.element_spacing / cs.wavelength
+    arg = np.asarray(phase_shifts, float) + k * (phi_out - phi_in)[:, None] * m
+    return amp * np.exp(1j * arg).sum(axis=-1)
 
 
 def snr(uav, yaw, mt, bs, phase_shifts, tx_power_dbm, channel_settings, g_direct=0.0,

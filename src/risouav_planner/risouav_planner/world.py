@@ -16,10 +16,10 @@ Two representations are built once from the same geometry:
 LoS segments (``segments_clear``) use a vectorised numpy test instead of per-segment fcl calls:
 an axis-aligned-bounding-box prefilter over all (segment, piece) pairs, then exact
 Cyrus-Beck clipping of each candidate pair against the piece's planes (closed half-spaces).
-Measured on dense_urban (bench/bench_physics.py): per-segment python-fcl collide calls with a
-zero-radius capsule run at about 30,000 segments/s and python-fcl treats a segment inside a
-building as free (it only sees the surface), trimesh's ray queries (rtree, no embree here) are
-slower still and half-open, while the numpy path runs several hundred thousand segments/s and is
+Measured on dense_urban (bench/bench_physics.py, 2 shared cores): per-segment python-fcl
+collide calls with a thin capsule ran at about 8,000 segments/s (and fcl sees only surfaces,
+so a segment wholly inside a building would pass), trimesh's ray queries (rtree, no embree
+installed) at about 1,500 rays/s, and this numpy path at 300,000-400,000 segments/s while being
 exact for the closed convention, so LoS uses it. The comparison uses den = n.b - n.a (not
 n.(b - a)) so that a segment ending exactly on an axis-aligned wall gives t = 1 exactly.
 """
@@ -386,19 +386,43 @@ def _slab_hits(a, b, lo, hi):
     Test whether segment a->b (K,3) meets the closed box [lo, hi] (K,3) (slab test).
 
     t = (bound - a) / (b - a) per axis; a segment ending exactly on a face gives t = 1 exactly
-    because numerator and denominator are then the same rounded difference.
+    because numerator and denominator are then the same rounded difference. Pairs without a
+    zero direction component (the common case) take a branch-free path.
     """
+    d = b - a
+    flat = (d == 0).any(axis=1)
+    out = np.empty(len(a), bool)
+    fast = ~flat
+    if fast.all():
+        out[:] = _slab_fast(a, d, lo, hi)
+    else:
+        out[fast] = _slab_fast(a[fast], d[fast], lo[fast], hi[fast])
+        out[flat] = _slab_general(a[flat], d[flat], lo[flat], hi[flat])
+    return out
+
+
+def _slab_fast(a, d, lo, hi):
+    t0 = np.zeros(len(a))
+    t1 = np.ones(len(a))
+    for k in range(3):
+        ta = (lo[:, k] - a[:, k]) / d[:, k]
+        tb = (hi[:, k] - a[:, k]) / d[:, k]
+        np.maximum(t0, np.minimum(ta, tb), out=t0)
+        np.minimum(t1, np.maximum(ta, tb), out=t1)
+    return t0 <= t1
+
+
+def _slab_general(a, d, lo, hi):
     t0 = np.zeros(len(a))
     t1 = np.ones(len(a))
     ok = np.ones(len(a), bool)
     for k in range(3):
         ak = a[:, k]
-        d = b[:, k] - ak
-        par = d == 0
+        par = d[:, k] == 0
         ok &= ~par | ((ak >= lo[:, k]) & (ak <= hi[:, k]))
         with np.errstate(divide='ignore', invalid='ignore'):
-            ta = (lo[:, k] - ak) / d
-            tb = (hi[:, k] - ak) / d
+            ta = (lo[:, k] - ak) / d[:, k]
+            tb = (hi[:, k] - ak) / d[:, k]
         t0 = np.where(par, t0, np.maximum(t0, np.minimum(ta, tb)))
         t1 = np.where(par, t1, np.minimum(t1, np.maximum(ta, tb)))
     return ok & (t0 <= t1)
