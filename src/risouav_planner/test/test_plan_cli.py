@@ -1,0 +1,90 @@
+"""`risouav plan`: outputs, keys, reproducibility, and a bad scenario's exit code."""
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+
+from risouav_planner import plan_cli
+
+MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
+TIMING = ('runtime_s', 'runtime_per_slot_ms', 'prepare_s')
+
+
+def _strip(doc):
+    if isinstance(doc, dict):
+        return {k: _strip(v) for k, v in doc.items() if k not in TIMING}
+    if isinstance(doc, list):
+        return [_strip(v) for v in doc]
+    return doc
+
+
+@pytest.fixture(scope='module')
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('plan')
+    rc = plan_cli.main([str(MAPS / 'dense_urban'), '--out', str(out), '--quiet'])
+    return rc, out
+
+
+def test_writes_plan_and_figures(run, capsys):
+    rc, out = run
+    assert rc == 0
+    for name in ('plan.json', 'fig6.png', 'fig7.png'):
+        assert (out / name).stat().st_size > 1000
+    assert (out / 'fig6.png').read_bytes()[:4] == b'\x89PNG'
+
+
+def test_plan_json_keys(run):
+    _, out = run
+    doc = json.loads((out / 'plan.json').read_text())
+    assert doc['scenario'] == 'dense_urban' and doc['seed'] == 7
+    s1 = doc['stage1']
+    for key in ('candidates_per_point', 'valid_chains', 'energy', 'energy_joules', 'spheres',
+                'runtime_s'):
+        assert key in s1
+    assert len(s1['spheres']) == 9
+    assert set(s1['spheres'][1]) >= {'k', 'center', 'radius', 'yaw'}
+    s2 = doc['stage2']
+    for key in ('slots', 'runtime_per_slot_ms', 'speed_violations_unconstrained'):
+        assert key in s2
+    assert set(s2['runtime_per_slot_ms']) == {'p50', 'p99'}
+    assert len(s2['slots']) == 200
+    slot = s2['slots'][0]
+    assert set(slot) >= {'k', 'slot', 't', 'position', 'yaw', 'mt_position', 'bs', 'snr_db',
+                         'rate', 'los_bs_ru', 'los_ru_mt'}
+    assert all(s['los_bs_ru'] and s['los_ru_mt'] for s in s2['slots'])
+    assert min(s['snr_db'] for s in s2['slots']) >= 0.0
+    assert np.isclose(slot['rate'], np.log2(1 + 10 ** (slot['snr_db'] / 10)))
+
+
+def test_same_seed_same_plan(run, tmp_path):
+    _, out = run
+    rc = plan_cli.main([str(MAPS / 'dense_urban'), '--out', str(tmp_path), '--quiet'])
+    assert rc == 0
+    a = json.loads((out / 'plan.json').read_text())
+    b = json.loads((tmp_path / 'plan.json').read_text())
+    assert _strip(a) == _strip(b)
+    rc = plan_cli.main([str(MAPS / 'dense_urban'), '--out', str(tmp_path), '--quiet',
+                        '--seed', '8'])
+    c = json.loads((tmp_path / 'plan.json').read_text())
+    assert c['seed'] == 8 and _strip(c)['stage1'] != _strip(a)['stage1']
+
+
+def test_bad_scenario_exit_2_no_traceback(tmp_path, capsys):
+    bad = tmp_path / 'scenario.yaml'
+    bad.write_text((MAPS / 'dense_urban' / 'scenario.yaml').read_text()
+                   .replace('v_max: 12.0', 'v_max: -1').replace(
+                       'buildings: buildings.geojson',
+                       f'buildings: {MAPS / "dense_urban" / "buildings.geojson"}'))
+    rc = plan_cli.main([str(tmp_path), '--out', str(tmp_path / 'o'), '--quiet'])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert 'limits.v_max' in err and 'Traceback' not in err
+    rc = plan_cli.main([str(tmp_path / 'missing'), '--quiet'])
+    assert rc == 2
+
+
+def test_registered_in_risouav_cli():
+    from risouav_bridge.cli import COMMANDS
+    assert COMMANDS['plan'] == ('risouav_planner.plan_cli', 'main')
