@@ -28,6 +28,7 @@ setup(
     entry_points={
         'console_scripts': [
             'mavlink_bridge = risouav_bridge.bridge_node:main',
+            'risouav_sim = risouav_bridge.sim_vehicle:main',
             'risouav = risouav_bridge.cli:main',
             'risouav_fault_proxy = risouav_bridge.udp_fault_proxy:main',
             'mcap_recorder = risouav_bridge.recorder_node:main',

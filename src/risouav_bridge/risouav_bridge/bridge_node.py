@@ -1,65 +1,375 @@
-"""mavlink_bridge: the link between the ROS graph and a PX4-style autopilot over MAVLink."""
+"""
+mavlink_bridge: the link between the ROS graph and a PX4-style autopilot over MAVLink.
 
-import os
+A thin node around pure cores: `mavlink_link` (the MAVLink 2 endpoint that counts and drops
+garbage), `px4` (mode words, masks, ENU <-> NED) and `offboard` (the offboard sequence and
+setpoint guard). ENU in ROS, NED only in the MAVLink messages built here.
+"""
+
+import math
 import threading
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from risouav_msgs.msg import VehicleState
-from risouav_planner.ros_util import Diagnostics, run_node
+from rclpy.qos import qos_profile_sensor_data
+from risouav_msgs.msg import MavlinkPacket, MissionStatus, Setpoint, VehicleState
+from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node
+from std_srvs.srv import Trigger
 
-os.environ.setdefault('MAVLINK20', '1')
-from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
+from risouav_bridge import offboard, px4
+from risouav_bridge.mavlink_link import load_signing_key, MavlinkLink
+
+PARAMETERS = [
+    # name, default, description, read_only, float range
+    ('connection', 'udpin:0.0.0.0:14540', 'pymavlink connection URL (udpin/udpout/serial)',
+     True, None),
+    ('target_system', 1, 'MAVLink system id of the autopilot', True, None),
+    ('target_component', 1, 'MAVLink component id of the autopilot', True, None),
+    ('source_system', 1, 'MAVLink system id of this bridge', True, None),
+    ('source_component', 191, 'MAVLink component id of this bridge (onboard computer)', True,
+     None),
+    ('setpoint_rate', 20.0, 'Hz at which setpoints are streamed to the autopilot', True,
+     (1.0, 50.0)),
+    ('link_timeout', 3.0, 's without HEARTBEAT before the link counts as lost', False,
+     (0.5, 60.0)),
+    ('setpoint_timeout', 1.0, 's without a planner setpoint before holding position', False,
+     (0.1, 60.0)),
+    ('takeoff_altitude', 10.0, 'ENU z (m) to take off to when no setpoint has arrived yet',
+     False, (0.5, 500.0)),
+    ('takeoff_tolerance', 0.5, 'm from the takeoff altitude that counts as reached', False,
+     (0.05, 5.0)),
+    ('geofence_min_xy', [-1000.0, -1000.0], 'geofence box lower corner [x, y], ENU m', True,
+     None),
+    ('geofence_max_xy', [1000.0, 1000.0], 'geofence box upper corner [x, y], ENU m', True,
+     None),
+    ('altitude_min', 2.0, 'altitude band lower limit (ENU z, m)', True, None),
+    ('altitude_max', 120.0, 'altitude band upper limit (ENU z, m)', True, None),
+    ('auto_start', False, 'run the start sequence as soon as the vehicle is seen', True, None),
+    ('command_timeout', 0.5, 's to wait for a COMMAND_ACK before resending', True, (0.05, 10.0)),
+    ('command_attempts', 5, 'attempts per command (exponential backoff)', True, None),
+    ('signing_key_file', '', 'MAVLink 2 signing key file (32 bytes or 64 hex chars); '
+     'empty = signing off', True, None),
+    ('publish_raw', True, 'publish every MAVLink packet on mavlink/raw', True, None),
+]
 
 
 class MavlinkBridge(Node):
-    """Sends an onboard-controller HEARTBEAT and reports the vehicle's link state."""
+    """Bridges ROS setpoints and services to PX4 offboard control over MAVLink."""
 
     def __init__(self):
         super().__init__('mavlink_bridge')
-        self.declare_parameter('connection', 'udpin:0.0.0.0:14540', ParameterDescriptor(
-            description='pymavlink connection URL', read_only=True))
-        self.declare_parameter('link_timeout', 3.0, ParameterDescriptor(
-            description='seconds without HEARTBEAT before the link is lost'))
-        url = self.get_parameter('connection').value
-        self._mav = mavutil.mavlink_connection(url, source_system=1, source_component=191)
-        self._pub = self.create_publisher(VehicleState, 'vehicle_state', 10)
+        for name, default, text, read_only, rng in PARAMETERS:
+            desc = ParameterDescriptor(description=text, read_only=read_only)
+            if rng is not None:
+                desc.floating_point_range = [FloatingPointRange(from_value=rng[0],
+                                                                to_value=rng[1])]
+            self.declare_parameter(name, default, desc)
+        p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
+        self._p = p
+        box_min = list(p['geofence_min_xy']) + [p['altitude_min']]
+        box_max = list(p['geofence_max_xy']) + [p['altitude_max']]
+        if len(box_min) != 3 or len(box_max) != 3:
+            raise ValueError('geofence_min_xy and geofence_max_xy take two values [x, y]')
+        self._cfg = offboard.Config(
+            takeoff_altitude=p['takeoff_altitude'], takeoff_tolerance=p['takeoff_tolerance'],
+            ack_timeout=p['command_timeout'], max_attempts=p['command_attempts'],
+            setpoint_timeout=p['setpoint_timeout'], box_min=box_min, box_max=box_max)
+        self._seq = offboard.OffboardSequence(self._cfg)
+        self._vehicle = offboard.Vehicle()
+        self._lock = threading.RLock()
+        self._counters = {'other_system': 0, 'reboots': 0, 'link_losses': 0,
+                          'handler_errors': 0, 'raw_not_published': 0}
+        self._t0 = time.monotonic()
+        self._velocity = (0.0, 0.0, 0.0)
+        self._time_boot = None
+        self._started = False
+        self._last_status = None
+        self._energy = math.nan
+        self._battery = (math.nan, math.nan)
+
+        self._raw_pub = self.create_publisher(MavlinkPacket, 'mavlink/raw', 100) \
+            if p['publish_raw'] else None
+        self._state_pub = self.create_publisher(VehicleState, 'vehicle_state', 10)
+        self._pose_pub = self.create_publisher(PoseStamped, 'vehicle_pose',
+                                               qos_profile_sensor_data)
+        self._status_pub = self.create_publisher(MissionStatus, 'mission_status', LATCHED_QOS)
         self._diag = Diagnostics(self)
-        self._last_heartbeat = None
-        self._armed = False
+        self.create_subscription(Setpoint, 'setpoint', self._on_setpoint, 10)
+        self.create_service(Trigger, '~/start_mission', self._srv(self._seq.start))
+        self.create_service(Trigger, '~/hold', self._srv(self._seq.hold))
+        self.create_service(Trigger, '~/land', self._srv(self._seq.land))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        key = load_signing_key(p['signing_key_file']) if p['signing_key_file'] else None
+        self._link = MavlinkLink(
+            p['connection'], p['source_system'], p['source_component'], signing_key=key,
+            peer_filter=lambda m: m.get_srcSystem() == p['target_system'],
+            on_packet=self._on_packet if self._raw_pub is not None else None)
         self._running = True
-        self._rx = threading.Thread(target=self._receive, daemon=True)
+        self._rx = threading.Thread(target=self._receive_loop, daemon=True)
+        self._tx = threading.Thread(target=self._stream_loop, daemon=True)
         self._rx.start()
-        self.create_timer(1.0, self._on_heartbeat_timer)
+        self._tx.start()
+        self.create_timer(1.0, self._on_diagnostics)
+        self.get_logger().info(
+            f"MAVLink on {p['connection']} (port {self._link.local_port}), setpoints at "
+            f"{p['setpoint_rate']:.0f} Hz, signing {'on' if key else 'off'}")
 
-    def _receive(self):
+    # ---- parameters and services -----------------------------------------------------------
+
+    def _on_set_parameters(self, params):
+        for prm in params:
+            if prm.name in ('link_timeout', 'setpoint_timeout', 'takeoff_altitude',
+                            'takeoff_tolerance'):
+                if not (isinstance(prm.value, float) and math.isfinite(prm.value)
+                        and prm.value > 0):
+                    return SetParametersResult(successful=False, reason=f'{prm.name} must be > 0')
+        for prm in params:
+            if prm.name in ('setpoint_timeout', 'takeoff_altitude', 'takeoff_tolerance'):
+                setattr(self._cfg, prm.name, float(prm.value))
+            self._p[prm.name] = prm.value
+        return SetParametersResult(successful=True)
+
+    def _srv(self, method):
+        def handler(request, response):
+            with self._lock:
+                response.success, response.message = method(time.monotonic(), self._vehicle)
+            self.get_logger().info(f'{method.__name__}: {response.message}')
+            self._publish_status(force=True)
+            return response
+        return handler
+
+    # ---- MAVLink out -----------------------------------------------------------------------
+
+    def _on_packet(self, direction, msgid, data):
+        msg = MavlinkPacket(direction=MavlinkPacket.TX if direction == 'tx' else MavlinkPacket.RX,
+                            msgid=int(msgid), data=bytes(data))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        try:
+            self._raw_pub.publish(msg)
+        except Exception:  # context gone at shutdown: the packet is not recorded, no more
+            self._counters['raw_not_published'] += 1
+
+    def _send_target(self, target):
+        pos = px4.enu_to_ned(target.position)
+        has_vel = target.velocity is not None
+        vel = px4.enu_to_ned(target.velocity) if has_vel else (0.0, 0.0, 0.0)
+        has_yaw = target.yaw is not None
+        yaw = px4.yaw_enu_to_ned(target.yaw) if has_yaw else 0.0
+        mask = px4.position_target_mask(has_vel, has_yaw)
+        boot = int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+        self._link.send(self._link.mav.set_position_target_local_ned_encode(
+            boot, self._p['target_system'], self._p['target_component'],
+            px4.MAV_FRAME_LOCAL_NED, mask, float(pos[0]), float(pos[1]), float(pos[2]),
+            float(vel[0]), float(vel[1]), float(vel[2]), 0.0, 0.0, 0.0, yaw, 0.0))
+
+    def _send_command(self, command, params):
+        self._link.send(self._link.mav.command_long_encode(
+            self._p['target_system'], self._p['target_component'], command, 0, *params))
+        self.get_logger().info(f'sent command {command} params {params[:3]}')
+
+    def _stream_loop(self):
+        """Setpoint timer: absolute deadlines at setpoint_rate; also HEARTBEAT and sequence."""
+        period = 1.0 / self._p['setpoint_rate']
+        next_tick = time.monotonic()
+        next_heartbeat = next_tick
         while self._running:
-            msg = self._mav.recv_match(type='HEARTBEAT', blocking=True, timeout=0.2)
-            if msg is not None and msg.get_srcComponent() == 1:
-                self._last_heartbeat = time.monotonic()
-                self._armed = bool(msg.base_mode & 128)
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                self._link.send(self._link.mav.heartbeat_encode(
+                    px4.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, px4.MAV_STATE_ACTIVE))
+                next_heartbeat += 1.0
+            try:
+                with self._lock:
+                    self._tick(now)
+            except Exception as exc:
+                if self._shutting_down():
+                    return
+                self._counters['handler_errors'] += 1
+                self.get_logger().error(f'stream tick failed: {exc}', throttle_duration_sec=5.0)
+            next_tick += period
+            delay = next_tick - time.monotonic()
+            if delay < -period:  # fell far behind: do not burst to catch up
+                next_tick = time.monotonic()
+            elif delay > 0:
+                time.sleep(delay)
 
-    def _on_heartbeat_timer(self):
-        self._mav.mav.heartbeat_send(
-            mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
-            0, 0, mavutil.mavlink.MAV_STATE_ACTIVE)
-        timeout = self.get_parameter('link_timeout').value
-        alive = (self._last_heartbeat is not None and
-                 time.monotonic() - self._last_heartbeat < timeout)
-        state = VehicleState(link_alive=alive, armed=self._armed)
-        state.header.stamp = self.get_clock().now().to_msg()
-        self._pub.publish(state)
-        self._diag.report('ok' if alive else 'warn', 'link alive' if alive else 'no vehicle')
+    def _tick(self, now):
+        v = self._vehicle
+        alive = now - v.heartbeat_time < self._p['link_timeout']
+        if v.connected and not alive:
+            self._counters['link_losses'] += 1
+            self.get_logger().warn('link to the vehicle lost')
+        v.connected = alive
+        if self._p['auto_start'] and not self._started and alive and v.position is not None:
+            self._started = True
+            self._seq.start(now, v)
+        for command, params in self._seq.update(now, v):
+            self._send_command(command, params)
+        if self._seq.target is not None:
+            self._send_target(self._seq.target)
+        self._publish_status()
+
+    # ---- ROS in ----------------------------------------------------------------------------
+
+    def _on_setpoint(self, msg):
+        now = time.monotonic()
+        vel = [msg.velocity.x, msg.velocity.y, msg.velocity.z]
+        with self._lock:
+            ok = self._seq.on_setpoint(now, [msg.position.x, msg.position.y, msg.position.z],
+                                       vel, msg.yaw)
+            if not ok:
+                self.get_logger().warn('dropped a non-finite setpoint', throttle_duration_sec=5.0)
+                return
+            if self._seq.step == offboard.FOLLOWING:
+                self._seq.update(now, self._vehicle)
+                if self._seq.target is self._seq.setpoint:
+                    self._send_target(self._seq.target)  # on the wire now, not at the next tick
+
+    # ---- MAVLink in ------------------------------------------------------------------------
+
+    def _receive_loop(self):
+        while self._running:
+            try:
+                msgs = self._link.recv(0.1)
+            except Exception as exc:
+                if self._shutting_down():
+                    return
+                self.get_logger().warn(f'MAVLink receive failed ({exc}); retrying',
+                                       throttle_duration_sec=5.0)
+                time.sleep(0.5)
+                continue
+            for msg in msgs:
+                try:
+                    self._handle(msg)
+                except Exception as exc:  # a bad field must not kill the receiver
+                    if self._shutting_down():
+                        return
+                    self._counters['handler_errors'] += 1
+                    self.get_logger().warn(f'dropped {msg.get_type()}: {exc}',
+                                           throttle_duration_sec=5.0)
+
+    def _shutting_down(self):
+        return not self._running or not self.context.ok()
+
+    def _handle(self, msg):
+        if msg.get_srcSystem() != self._p['target_system']:
+            self._counters['other_system'] += 1
+            return
+        mtype = msg.get_type()
+        now = time.monotonic()
+        v = self._vehicle
+        with self._lock:
+            if mtype == 'HEARTBEAT':
+                if msg.get_srcComponent() != self._p['target_component'] or msg.autopilot == 8:
+                    return
+                if msg.custom_mode != v.custom_mode or bool(msg.base_mode & 128) != v.armed:
+                    self.get_logger().info(
+                        f'vehicle {px4.mode_name(msg.custom_mode)} '
+                        f'{"armed" if msg.base_mode & 128 else "disarmed"}')
+                if not v.connected:
+                    self.get_logger().info('vehicle HEARTBEAT: link up')
+                v.connected = True
+                v.armed = bool(msg.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED)
+                v.custom_mode = msg.custom_mode
+                v.heartbeat_time = now
+            elif mtype == 'LOCAL_POSITION_NED':
+                if self._time_boot is not None and msg.time_boot_ms / 1000.0 < self._time_boot - 1:
+                    self._counters['reboots'] += 1
+                    self.get_logger().warn('vehicle time went backwards: it rebooted')
+                self._time_boot = msg.time_boot_ms / 1000.0
+                v.position = px4.ned_to_enu([msg.x, msg.y, msg.z])
+                self._velocity = px4.ned_to_enu([msg.vx, msg.vy, msg.vz])
+                self._publish_state()
+            elif mtype == 'ATTITUDE':
+                v.yaw = px4.yaw_ned_to_enu(msg.yaw)
+            elif mtype == 'EXTENDED_SYS_STATE':
+                v.landed_state = msg.landed_state
+            elif mtype == 'BATTERY_STATUS':
+                cells = [c for c in msg.voltages if c != 65535]
+                volts = sum(cells) / 1000.0 if cells else math.nan
+                rem = msg.battery_remaining / 100.0 if msg.battery_remaining >= 0 else math.nan
+                self._battery = (volts, rem)
+                if msg.energy_consumed >= 0:
+                    self._energy = msg.energy_consumed * 100.0
+            elif mtype == 'SYS_STATUS':
+                if math.isnan(self._battery[0]) and msg.voltage_battery != 65535:
+                    self._battery = (msg.voltage_battery / 1000.0,
+                                     msg.battery_remaining / 100.0
+                                     if msg.battery_remaining >= 0 else math.nan)
+            elif mtype == 'COMMAND_ACK':
+                self.get_logger().info(
+                    f'COMMAND_ACK {msg.command} {px4.RESULT_NAMES.get(msg.result, msg.result)}')
+                self._seq.on_ack(msg.command, msg.result, now)
+            elif mtype == 'STATUSTEXT':
+                self.get_logger().info(f'vehicle: {msg.text}')
+            elif mtype == 'TIMESYNC' and msg.tc1 == 0:
+                self._link.send(self._link.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
+
+    # ---- ROS out ---------------------------------------------------------------------------
+
+    def _publish_state(self):
+        v = self._vehicle
+        stamp = self.get_clock().now().to_msg()
+        s = VehicleState(link_alive=v.connected, armed=v.armed, mode=px4.mode_name(v.custom_mode),
+                         custom_mode=int(v.custom_mode), landed_state=int(v.landed_state),
+                         yaw=float(v.yaw), battery_voltage=float(self._battery[0]),
+                         battery_remaining=float(self._battery[1]),
+                         energy_consumed=float(self._energy),
+                         time_boot=float(self._time_boot or 0.0))
+        s.header.stamp = stamp
+        s.header.frame_id = 'map'
+        if v.position is not None:
+            s.position.x, s.position.y, s.position.z = (float(c) for c in v.position)
+            s.velocity.x, s.velocity.y, s.velocity.z = (float(c) for c in self._velocity)
+        self._state_pub.publish(s)
+        if v.position is not None:
+            pose = PoseStamped()
+            pose.header = s.header
+            pose.pose.position = s.position
+            pose.pose.orientation.z = math.sin(v.yaw / 2.0)
+            pose.pose.orientation.w = math.cos(v.yaw / 2.0)
+            self._pose_pub.publish(pose)
+
+    def _publish_status(self, force=False):
+        state, step, message = self._seq.status
+        key = (state, step, message)
+        if key == self._last_status and not force:
+            return
+        if key != self._last_status:
+            self.get_logger().info(f'mission {step}: {message}')
+        self._last_status = key
+        msg = MissionStatus(state=state, state_name=step, node=self.get_fully_qualified_name(),
+                            message=message)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
+
+    def _on_diagnostics(self):
+        with self._lock:
+            v = self._vehicle
+            if not v.connected:
+                self._publish_state()
+            values = dict(self._link.counters(), **self._seq.counters, **self._counters)
+            values.update(step=self._seq.step, mode=px4.mode_name(v.custom_mode),
+                          armed=v.armed, peer=self._link.peer)
+            self._publish_status(force=True)
+        level = 'ok' if v.connected else 'warn'
+        if self._seq.step in (offboard.ERROR, offboard.FAILSAFE):
+            level = 'error'
+        self._diag.report(level, f'link {"alive" if v.connected else "lost"}, '
+                          f'{self._seq.step}: {self._seq.message}', **values)
 
     def destroy_node(self):
-        """Stop the receive thread before the node goes."""
+        """Stop the threads and close the link before the node goes."""
         self._running = False
-        self._rx.join(timeout=1.0)
-        self._mav.close()
+        for thread in (self._rx, self._tx):
+            thread.join(timeout=2.0)
+        self._link.close()
         super().destroy_node()
 
 
 def main(args=None):
     """Entry point of the mavlink_bridge executable."""
-    return run_node(MavlinkBridge, args)
+    return run_node(MavlinkBridge, args, threads=3)
