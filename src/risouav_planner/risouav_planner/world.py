@@ -10,16 +10,18 @@ Two representations are built once from the same geometry:
   into convex prisms (a convex footprint is one piece; a non-convex one or one with holes is
   split by shapely's constrained Delaunay triangulation), and a convex mesh becomes one piece
   from its face planes. Non-convex meshes are kept as triangle soups with a containment test.
-- a python-fcl BVH (OBB-RSS) of every building surface, for the clearance (sphere) and
+- a python-fcl BVHModel of every building surface, for the clearance (sphere) and
   swept-sphere (capsule) queries.
 
 LoS segments (``segments_clear``) use a vectorised numpy test instead of per-segment fcl calls:
-an axis-aligned-bounding-box prefilter over all (segment, piece) pairs, then exact
-Cyrus-Beck clipping of each candidate pair against the piece's planes (closed half-spaces).
+a two-level prefilter (segment boxes vs ~P/3 cluster boxes, then an exact slab test
+against the cluster boxes and against each member piece's AABB, which is final for box
+pieces), then exact Cyrus-Beck clipping of the remaining pairs against the piece's planes
+(closed half-spaces).
 Measured on dense_urban (bench/bench_physics.py, 2 shared cores): per-segment python-fcl
-collide calls with a thin capsule ran at about 8,000 segments/s (and fcl sees only surfaces,
+collide calls with a thin capsule ran at 8,000-17,000 segments/s (and fcl sees only surfaces,
 so a segment wholly inside a building would pass), trimesh's ray queries (rtree, no embree
-installed) at about 1,500 rays/s, and this numpy path at 300,000-400,000 segments/s while being
+installed) at 1,500-3,400 rays/s, and this numpy path at about 480,000 segments/s while being
 exact for the closed convention, so LoS uses it. The comparison uses den = n.b - n.a (not
 n.(b - a)) so that a segment ending exactly on an axis-aligned wall gives t = 1 exactly.
 """
@@ -153,6 +155,7 @@ class World:
         # AABBs from the exact input vertices, so the prefilter is conservative
         self._lo = np.array(plo).reshape(-1, 3)
         self._hi = np.array(phi).reshape(-1, 3)
+        self._build_clusters()
         # a piece whose planes are exactly its AABB's six faces is decided by the slab test
         self._is_box = np.array([_is_aabb(n, c, lo, hi) for n, c, lo, hi
                                  in zip(normals, offsets, self._lo, self._hi)], bool)
@@ -174,6 +177,34 @@ class World:
         blo, bhi = np.asarray(bounds_xy[0], float), np.asarray(bounds_xy[1], float)
         self._bounds = (np.array([blo[0], blo[1], 0.0]),
                         np.array([bhi[0], bhi[1], max(ghi[2], 0.0)]))
+
+    def _build_clusters(self):
+        """
+        Group pieces into about P / 3 xy grid cells with the union AABB of each cell.
+
+        segments_clear first slab-tests segments against the cluster boxes (conservative:
+        a cluster box contains its pieces), then only the pieces of the clusters hit.
+        """
+        p = len(self._lo)
+        if p == 0:
+            self._cl_members = self._cl_start = self._cl_count = np.zeros(0, np.int64)
+            self._cl_lo = self._cl_hi = np.zeros((0, 3))
+            return
+        cells = max(1, p // 3)      # measured on dense_urban: 25-36 cells for 91 pieces best
+        side = max(1, int(np.ceil(np.sqrt(cells))))
+        c = 0.5 * (self._lo[:, :2] + self._hi[:, :2])
+        span = np.maximum(c.max(axis=0) - c.min(axis=0), 1e-9)
+        ij = np.minimum(((c - c.min(axis=0)) / span * side).astype(int), side - 1)
+        key = ij[:, 0] * side + ij[:, 1]
+        order = np.argsort(key, kind='stable')
+        uniq, start, count = np.unique(key[order], return_index=True, return_counts=True)
+        self._cl_members = order
+        self._cl_start = start
+        self._cl_count = count
+        self._cl_lo = np.array([self._lo[order[s0:s0 + n]].min(axis=0)
+                                for s0, n in zip(start, count)])
+        self._cl_hi = np.array([self._hi[order[s0:s0 + n]].max(axis=0)
+                                for s0, n in zip(start, count)])
 
     # ---------------------------------------------------------------- construction helpers
     @classmethod
@@ -261,18 +292,29 @@ class World:
         if n == 0:
             return ~blocked
         slo, shi = np.minimum(a, b), np.maximum(a, b)
-        npieces = len(self._c)
-        step = max(1, _CHUNK_PAIRS // max(1, npieces))
+        nclusters = len(self._cl_lo)
+        step = max(1, _CHUNK_PAIRS // max(1, nclusters))
         lo, hi = self._lo, self._hi
+        clo, chi = self._cl_lo, self._cl_hi
         for s0 in range(0, n, step):
             sl = slice(s0, min(n, s0 + step))
-            ov = ((slo[sl, None, 0] <= hi[None, :, 0]) & (shi[sl, None, 0] >= lo[None, :, 0])
-                  & (slo[sl, None, 1] <= hi[None, :, 1]) & (shi[sl, None, 1] >= lo[None, :, 1])
-                  & (slo[sl, None, 2] <= hi[None, :, 2]))
-            si, pi = np.nonzero(ov)
+            ov = ((slo[sl, None, 0] <= chi[None, :, 0]) & (shi[sl, None, 0] >= clo[None, :, 0])
+                  & (slo[sl, None, 1] <= chi[None, :, 1]) & (shi[sl, None, 1] >= clo[None, :, 1])
+                  & (slo[sl, None, 2] <= chi[None, :, 2]))
+            si, ci = np.nonzero(ov)
             if si.size == 0:
                 continue
             si = si + s0
+            hit = _slab_hits(a[si], b[si], clo[ci], chi[ci])
+            si, ci = si[hit], ci[hit]
+            cnt = self._cl_count[ci]
+            total = int(cnt.sum())
+            if total == 0:
+                continue
+            # expand (segment, cluster) pairs to (segment, member piece) pairs
+            first = np.repeat(self._cl_start[ci] - (np.cumsum(cnt) - cnt), cnt)
+            pi = self._cl_members[first + np.arange(total)]
+            si = np.repeat(si, cnt)
             # exact closed slab test against the piece's AABB: final for box pieces
             hit = _slab_hits(a[si], b[si], lo[pi], hi[pi])
             si, pi = si[hit], pi[hit]
