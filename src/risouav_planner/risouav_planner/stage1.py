@@ -26,6 +26,7 @@ import numpy as np
 from risouav_planner.errors import RisouavError
 
 TWO_PI = 2.0 * np.pi
+CHUNK_ELEMENTS = 1 << 15      # (i-block, H, J) tensor size of the DP kernel
 
 
 @dataclass
@@ -217,44 +218,51 @@ def _input_term(model, u):
     return model.alpha_1 * (h + np.abs(u[..., 2]) + np.abs(u[..., 3]))
 
 
-def _transition(model, ua, ub, t):
+def _transition(model, ua, ub, t, best):
     """
-    Evaluate the alpha_2 terms of (15) and the limits (14) for all (i, h, j), middle first.
+    Evaluate best[h, i] + the alpha_2 terms of (15) and the limits (14) for all (i, h, j).
 
-    ua = U[k-1] (H, I, 4), ub = U[k] (I, J, 4); returns (I, H, J) float and bool, computed in
-    place so that Q = 100 needs a handful of 8 MB tensors, laid out so that the count's matrix
-    product over h needs no transpose.
+    ua = U[k-1] (H, I, 4), ub = U[k] (I, J, 4), best (H, I); returns the (I, H, J) totals, inf
+    where (14) fails, and the (I, H, J) float 0/1 mask of (14) for the count. Middle index
+    first so that the count's matrix product over h needs no transpose; computed in place so
+    that Q = 100 needs a handful of 8 MB tensors.
     """
     h, i = ua.shape[:2]
     j = ub.shape[1]
     ut = np.ascontiguousarray(ua.transpose(1, 0, 2))        # (I, H, 4)
     acc = np.empty((i, h, j))
     tmp = np.empty((i, h, j))
-    dvx = np.empty((i, h, j))
-    ok = np.empty((i, h, j), dtype=bool)
-    np.subtract(ub[:, None, :, 0], ut[:, :, None, 0], out=dvx)
+    sq = np.empty((i, h, j))
+    work = sq if model.accel_literal else np.empty((i, h, j))
+    bad = np.empty((i, h, j), dtype=bool)
+    cmp = np.empty((i, h, j), dtype=bool)
+    np.subtract(ub[:, None, :, 0], ut[:, :, None, 0], out=acc)
     np.subtract(ub[:, None, :, 1], ut[:, :, None, 1], out=tmp)
     if model.accel_literal:
         va = np.hypot(ut[..., 0], ut[..., 1])
         vb = np.hypot(ub[..., 0], ub[..., 1])
-        np.subtract(vb[:, None, :], va[:, :, None], out=acc)
-        np.abs(acc, out=acc)
-        np.less_equal(acc, model.v_dot_max * t, out=ok)
+        np.subtract(vb[:, None, :], va[:, :, None], out=sq)
+        np.abs(sq, out=sq)
+        np.greater(sq, model.v_dot_max * t, out=bad)
     else:
         # |Delta (v_x, v_y)| <= v_dot_max T, compared squared (hypot is slow on tensors)
-        np.multiply(dvx, dvx, out=acc)
-        acc += tmp * tmp
-        np.less_equal(acc, (model.v_dot_max * t) ** 2, out=ok)
-    np.abs(dvx, out=acc)
+        np.multiply(acc, acc, out=sq)
+        sq += np.square(tmp, out=work)
+        np.greater(sq, (model.v_dot_max * t) ** 2, out=bad)
+    np.abs(acc, out=acc)
     np.abs(tmp, out=tmp)
     acc += tmp
-    for c in (2, 3):
+    for c, lim in ((2, model.u_dot_max), (3, model.w_dot_max)):
         np.subtract(ub[:, None, :, c], ut[:, :, None, c], out=tmp)
         np.abs(tmp, out=tmp)
         acc += tmp
-        ok &= tmp <= (model.u_dot_max if c == 2 else model.w_dot_max) * t
+        np.greater(tmp, lim * t, out=cmp)
+        bad |= cmp
     acc *= model.alpha_2 / t
-    return acc, ok
+    acc += best.T[:, :, None]
+    np.copyto(acc, np.inf, where=bad)
+    np.logical_not(bad, out=bad)
+    return acc, bad
 
 
 def solve_chains(problem, model, count=True):
@@ -289,21 +297,30 @@ def solve_chains(problem, model, count=True):
         return sol
     for k in range(2, k_steps + 1):
         ua, ub = inputs[k - 2], inputs[k - 1]
-        a2, ok_t = _transition(model, ua, ub, times[k - 1])          # (I, H, J)
-        ok_t &= edges[k - 1][:, None, :]
-        ok_t &= np.isfinite(best).T[:, :, None]
-        a2 += best.T[:, :, None]
-        a2[~ok_t] = np.inf
-        arg = np.argmin(a2, axis=1)                                     # (I, J)
-        new = np.take_along_axis(a2, arg[:, None, :], axis=1)[:, 0, :]
+        new = np.empty(ub.shape[:2])
+        arg = np.empty(ub.shape[:2], dtype=np.int32)
+        cnt_new = np.empty(ub.shape[:2] + (len(moduli),)) if count else None
+        cp_all = np.ascontiguousarray(cnt.transpose(1, 2, 0)) if count else None  # (I, P, H)
+        # blocks of middle candidates i keep the (block, H, J) tensors in cache
+        block = max(1, CHUNK_ELEMENTS // max(1, ua.shape[0] * ub.shape[1]))
+        for i0 in range(0, ub.shape[0], block):
+            sl = slice(i0, i0 + block)
+            tot, ok_t = _transition(model, ua[:, sl], ub[sl], times[k - 1], best[:, sl])
+            a = np.argmin(tot, axis=1)                                   # (i, J)
+            arg[sl] = a
+            new[sl] = np.take_along_axis(tot, a[:, None, :], axis=1)[:, 0, :]
+            if count:
+                # cnt_new[i, j, p] = sum_h cnt[h, i, p] ok_t[i, h, j], exact in float64 (see
+                # _modulus_set); unreachable (h, i) carry a zero count
+                prod = np.matmul(cp_all[sl], ok_t.view(np.uint8).astype(float))  # (i, P, J)
+                cnt_new[sl] = np.fmod(prod.transpose(0, 2, 1), moduli)
+        new[~edges[k - 1]] = np.inf
         reach = np.isfinite(new)
         new += _input_term(model, ub)
         new[~reach] = np.inf
         if count:
-            # cnt_new[i, j, p] = sum_h cnt[h, i, p] ok_t[i, h, j], exact in float64 (see above)
-            cp = np.ascontiguousarray(cnt.transpose(1, 2, 0))              # (I, P, H)
-            prod = np.matmul(cp, ok_t.astype(float))                       # (I, P, J)
-            cnt = np.fmod(prod.transpose(0, 2, 1), moduli)                 # (I, J, P)
+            cnt_new *= edges[k - 1][:, :, None]
+            cnt = cnt_new
         back.append(arg.astype(np.int32))
         best = new
         sol.reachable.append(reach)
@@ -664,11 +681,16 @@ def _explain(scenario, problem, model, sol, cands):
     coll = np.asarray(problem.edge_ok[k - 1], bool)[reach_i] if problem.edge_ok else None
     n_pairs = u_r.shape[0] * u_r.shape[1]
     if not speed.any():
-        vh = np.hypot(u_r[..., 0], u_r[..., 1]).min()
-        vz = np.abs(u_r[..., 2]).min()
-        return (f'{where}: none of the {n_pairs} candidate pairs is within the speed limits '
-                f'(1): the slowest needs {vh:.1f} m/s horizontally (V_max = {lim.v_max:g}) and '
-                f'{vz:.1f} m/s vertically (U_max = {lim.u_max:g})')
+        vh = np.hypot(u_r[..., 0], u_r[..., 1])
+        vz = np.abs(u_r[..., 2])
+        wz = np.abs(u_r[..., 3])
+        ratio = np.maximum(np.maximum(vh / lim.v_max, vz / lim.u_max), wz / lim.w_max)
+        m = np.unravel_index(np.argmin(ratio), ratio.shape)
+        return (f'{where}: none of the {n_pairs} candidate pairs from the reachable '
+                f'candidates is within the speed limits (1): the closest needs '
+                f'{vh[m]:.1f} m/s horizontally (V_max = {lim.v_max:g}), {vz[m]:.1f} m/s '
+                f'vertically (U_max = {lim.u_max:g}) and {wz[m]:.2f} rad/s of yaw rate '
+                f'(W_max = {lim.w_max:.2f})')
     if coll is not None and not (coll & speed).any():
         return (f'{where}: the {int(speed.sum())} candidate pairs within the speed limits all '
                 f'collide with a building (clearance {lim.clearance:g} m)')
