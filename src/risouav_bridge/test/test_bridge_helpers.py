@@ -99,6 +99,7 @@ class RosProbe:
     def __init__(self, domain):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+        from diagnostic_msgs.msg import DiagnosticArray
         from risouav_msgs.msg import MissionStatus, Setpoint, VehicleState
         from std_srvs.srv import Trigger
         self.rclpy = rclpy
@@ -109,6 +110,9 @@ class RosProbe:
         self.status = []
         self.node.create_subscription(VehicleState, 'vehicle_state', self.states.append, 50)
         self.node.create_subscription(MissionStatus, 'mission_status', self.status.append, 50)
+        self.diagnostics = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append,
+                                      50)
         self.setpoint_pub = self.node.create_publisher(Setpoint, 'setpoint', 10)
         self.Setpoint = Setpoint
         self.Trigger = Trigger
@@ -151,6 +155,14 @@ class RosProbe:
         msg.yaw = float(yaw)
         self.setpoint_pub.publish(msg)
 
+    def bridge_counters(self):
+        """The bridge's last diagnostics values as a dict of str."""
+        for arr in reversed(self.diagnostics):
+            for st in arr.status:
+                if 'mavlink_bridge' in st.name:
+                    return {kv.key: kv.value for kv in st.values}
+        return {}
+
     @property
     def step(self):
         """The bridge's last reported offboard step name."""
@@ -172,6 +184,12 @@ def start_pair(procs, sim_args=(), bridge_params=(), bridge_first=True):
     sim = procs.start(['risouav_sim', '--connection', f'udpout:127.0.0.1:{port}'] + list(sim_args))
     sim.wait_for('ready', 20)
     return sim, bridge, port
+
+
+def sim_counters(sim):
+    """Counters from risouav_sim's 'stopped' line (after it was stopped)."""
+    line = sim.wait_for('risouav_sim stopped:', 5)
+    return {k: int(v) for k, v in (kv.split('=') for kv in line.split(':', 1)[1].split())}
 
 
 def sim_port(sim):
