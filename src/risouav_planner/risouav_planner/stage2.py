@@ -35,6 +35,9 @@ SHARED_FRACTION = 0.5
 EXTRA_BATCHES = 20
 MIN_REACHABLE = 8
 THIN_BATCHES = 2
+ESCALATIONS = 20
+ESCALATE_SLOTS = 8
+ESCALATE_FACTOR = 4
 
 
 # ---------------------------------------------------------------------------------------------
@@ -305,48 +308,82 @@ def prepare_slots(scenario, tube, route, rng, samples_per_slot=None):
     can be reached from the start (the UAV starts at one point, so early slots have few). A
     slot with fewer than MIN_REACHABLE reachable kept samples gets extra samples drawn inside
     its sphere within reach (V_max dt, U_max dt) of reachable samples of the previous slot, in
-    rounds of B: THIN_BATCHES rounds, or up to EXTRA_BATCHES while none is reachable (the
-    tube's straight line lost LoS, say). This grows the set of flyable chains forward like the
-    paper's RRT. Returns the time taken (s).
+    rounds of B: THIN_BATCHES rounds, or up to EXTRA_BATCHES while none is reachable. This
+    grows the set of flyable chains forward like the paper's RRT. When a slot is still not
+    reachable (LoS is lost where the reachable samples are), the ESCALATE_SLOTS slots before it
+    get ESCALATE_FACTOR x B more uniform samples and the forward pass resumes from there (at
+    most ESCALATIONS times per route). Returns the time taken (s).
     """
     from risouav_planner.stage1 import check_poses
     t0 = time.perf_counter()
     b = int(samples_per_slot or scenario.planner.samples_per_slot)
     lim = scenario.limits
     _, _, tt, cc = slot_grid(tube, scenario.planner.slots_per_segment)
-    prev_pos = tube.centres[0].reshape(1, 3)
-    fwd = np.ones(1, dtype=bool)
-    t_prev = float(tube.times[0])
-    for g in range(len(tt)):
-        cur = slot_candidates(scenario, tube, route, g, rng, b)
-        dt = tt[g] - t_prev
-        mat = reachable(prev_pos, cur.positions, dt, lim.v_max, lim.u_max)
-        now = (fwd[:, None] & mat).any(axis=0)
+    times = np.concatenate([[float(tube.times[0])], tt])     # times[i] of cands[i]
+    cands = [SlotCandidates(tube.centres[0].reshape(1, 3), np.zeros(1), np.zeros(1, int),
+                            np.zeros(1), 1)]                 # cands[g + 1] = slot g
+    fwd = [np.ones(1, dtype=bool)]
+
+    def add(i, q):
+        """Check q (n, 3) for cands[i] and append the valid ones."""
+        q = q[np.linalg.norm(q - cc[i - 1], axis=1) <= tube.radius]
+        if not len(q):
+            return
+        chk = check_poses(scenario, q, _mt_at(scenario, route, times[i]))
+        ok = chk.valid
+        c = cands[i]
+        cands[i] = SlotCandidates(np.vstack([c.positions, q[ok]]),
+                                  np.concatenate([c.cost, chk.cost[ok]]),
+                                  np.concatenate([c.bs_index, chk.bs_index[ok]]),
+                                  np.concatenate([c.snr, chk.snr[ok]]), c.drawn + len(q))
+
+    def forward(i):
+        mat = reachable(cands[i - 1].positions, cands[i].positions, times[i] - times[i - 1],
+                        lim.v_max, lim.u_max)
+        return (fwd[i - 1][:, None] & mat).any(axis=0)
+
+    def grow(i):
+        """Draw within reach of the reachable samples of cands[i - 1] (RRT-like)."""
+        dt = times[i] - times[i - 1]
+        prev = cands[i - 1].positions[fwd[i - 1]]
+        src = prev[rng.permutation(len(prev))[:8]]
+        n = max(1, b // len(src))
+        ang = rng.uniform(-np.pi, np.pi, (len(src), n))
+        rad = 0.999 * lim.v_max * dt * np.sqrt(rng.random((len(src), n)))
+        dz = 0.999 * lim.u_max * dt * rng.uniform(-1, 1, (len(src), n))
+        add(i, (src[:, None, :] + np.stack([rad * np.cos(ang), rad * np.sin(ang), dz],
+                                           axis=-1)).reshape(-1, 3))
+
+    escalations = 0
+    i = 1
+    while i <= len(tt):
+        if i == len(cands):
+            cands.append(slot_candidates(scenario, tube, route, i - 1, rng, b))
+            fwd.append(None)
+        fwd[i] = forward(i)
         rounds = 0
-        while fwd.any() and ((not now.any() and rounds < EXTRA_BATCHES)
-                             or (now.sum() < MIN_REACHABLE and rounds < THIN_BATCHES)):
-            src = prev_pos[fwd][rng.permutation(int(fwd.sum()))[:8]]
-            n = max(1, b // len(src))
-            ang = rng.uniform(-np.pi, np.pi, (len(src), n))
-            rad = 0.999 * lim.v_max * dt * np.sqrt(rng.random((len(src), n)))
-            dz = 0.999 * lim.u_max * dt * rng.uniform(-1, 1, (len(src), n))
-            q = (src[:, None, :] + np.stack([rad * np.cos(ang), rad * np.sin(ang), dz],
-                                            axis=-1)).reshape(-1, 3)
-            q = q[np.linalg.norm(q - cc[g], axis=1) <= tube.radius]
-            if len(q):
-                chk = check_poses(scenario, q, _mt_at(scenario, route, tt[g]))
-                ok = chk.valid
-                cur = SlotCandidates(np.vstack([cur.positions, q[ok]]),
-                                     np.concatenate([cur.cost, chk.cost[ok]]),
-                                     np.concatenate([cur.bs_index, chk.bs_index[ok]]),
-                                     np.concatenate([cur.snr, chk.snr[ok]]), cur.drawn + len(q))
-                tube.slot_cache[('slot', g, b, _route_key(route))] = cur
-                mat = reachable(prev_pos, cur.positions, dt, lim.v_max, lim.u_max)
-                now = (fwd[:, None] & mat).any(axis=0)
+        while fwd[i - 1].any() and ((not fwd[i].any() and rounds < EXTRA_BATCHES)
+                                    or (fwd[i].sum() < MIN_REACHABLE
+                                        and rounds < THIN_BATCHES)):
+            grow(i)
+            fwd[i] = forward(i)
             rounds += 1
+        if not fwd[i].any() and escalations < ESCALATIONS:
+            # dead end: LoS is lost where the reachable samples are. Sample the previous
+            # ESCALATE_SLOTS slots more densely (uniform in their spheres) and go again.
+            escalations += 1
+            i0 = max(1, i - ESCALATE_SLOTS)
+            for m in range(i0, i + 1):
+                add(m, sample_ball(rng, cc[m - 1], tube.radius, ESCALATE_FACTOR * b))
+            i = i0
+            continue
+        i += 1
+    for g in range(len(tt)):
+        tube.slot_cache[('slot', g, b, _route_key(route))] = cands[g + 1]
         if g > 0:
-            tube.slot_cache[('reach', g, b, _route_key(route))] = mat
-        prev_pos, fwd, t_prev = cur.positions, now, tt[g]
+            tube.slot_cache[('reach', g, b, _route_key(route))] = reachable(
+                cands[g].positions, cands[g + 1].positions, tt[g] - tt[g - 1], lim.v_max,
+                lim.u_max)
     return time.perf_counter() - t0
 
 

@@ -75,21 +75,30 @@ def test_headings_follow_motion():
 MAPS = __import__('pathlib').Path(__file__).resolve().parents[3] / 'maps'
 
 
-@pytest.fixture(scope='module')
-def flown():
+def _fly(samples_per_slot):
     from risouav_planner import stage1
     from risouav_planner.scenario import load_scenario
     scenario = load_scenario(MAPS / 'dense_urban')
     rng = np.random.default_rng(scenario.planner.seed)
     tube = stage1.plan_tube(scenario, rng=rng)
-    traj = stage2.run_stage2(scenario, tube, rng, samples_per_slot=200)
+    traj = stage2.run_stage2(scenario, tube, rng, samples_per_slot=samples_per_slot)
     return scenario, tube, traj
 
 
-def test_dense_urban_trajectory_by_independent_checks(flown):
+@pytest.fixture(scope='module')
+def flown():
+    return _fly(200)
+
+
+@pytest.fixture(scope='module', params=[None, 200], ids=['B_scenario', 'B_200'])
+def flown_b(request):
+    return _fly(request.param)
+
+
+def test_dense_urban_trajectory_by_independent_checks(flown_b):
     """LoS, SNR, schedule and the speed limits re-verified on the output positions."""
     from risouav_planner import channel
-    scenario, tube, traj = flown
+    scenario, tube, traj = flown_b
     w, lim = scenario.world, scenario.limits
     e = scenario.planner.slots_per_segment
     k_seg = len(scenario.route.segment_times)
