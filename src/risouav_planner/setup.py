@@ -30,6 +30,7 @@ setup(
             'route_listener = risouav_planner.route_listener_node:main',
             'ambulance = risouav_planner.ambulance_node:main',
             'tube_planner = risouav_planner.tube_planner_node:main',
+            'receding_horizon = risouav_planner.receding_horizon_node:main',
         ],
     },
 )

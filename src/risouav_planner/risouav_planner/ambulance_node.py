@@ -87,7 +87,8 @@ class Ambulance(Node):
         s = self._drive.state_at(elapsed)
         msg = AmbulanceStateMsg(route_id=self._route_id, position=to_point(s.position),
                                 route_time=s.route_time, segment=s.segment,
-                                segment_fraction=s.segment_fraction, speed=s.speed,
+                                segment_fraction=s.segment_fraction,
+                                speed=s.speed if self._start is not None else 0.0,
                                 finished=s.finished)
         msg.header.frame_id = 'map'
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -103,3 +103,21 @@ def tube_markers(centres, radius, stamp, world=None, frame='map'):
         m.header.frame_id = frame
         m.header.stamp = stamp
     return out
+
+
+def tube_plan_from_msg(msg, route):
+    """
+    Rebuild the Stage 1 TubePlan that Stage 2 needs from a TubePath message and its route.
+
+    The candidates and the chain indices stay on the planner's side; Stage 2 uses the spheres
+    (centres, radius, headings, serving stations), the inputs and the route's schedule.
+    """
+    from risouav_planner.stage1 import TubePlan
+    t = tube_from_msg(msg)
+    snr = np.array([10 ** (s.snr_db / 10) for s in msg.spheres])
+    return TubePlan(
+        scenario_name='', seed=int(msg.seed), route=route, times=route.times,
+        centres=t['centres'], radius=t['radius'], yaws=t['yaws'], bs_ids=t['bs_ids'], snr=snr,
+        inputs=t['inputs'], energy=t['energy'], energy_joules=t['energy_joules'],
+        valid_chains=t['valid_chains'], chain=np.zeros(0, int), candidates=[], runtime_s=0.0,
+        attempts=[])

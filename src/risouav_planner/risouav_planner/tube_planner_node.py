@@ -92,7 +92,8 @@ class TubePlanner(Node):
             route = route_from_msg(msg)
         except RisouavError as exc:
             self.get_logger().error(f'route not planned: {exc}')
-            self._status(MissionStatus.ERROR, f'route not planned: {exc}', msg.route_id)
+            self._status(MissionStatus.ERROR, f'route {msg.route_id!r} not planned: {exc}',
+                         msg.route_id)
             return
         self._status(MissionStatus.PLANNING, f'planning route {route.route_id!r}',
                      route.route_id)
@@ -103,7 +104,8 @@ class TubePlanner(Node):
                              progress=lambda line: self.get_logger().info(line))
         except RisouavError as exc:
             self.get_logger().error(f'Stage 1 found no tube for {route.route_id!r}: {exc}')
-            self._status(MissionStatus.ERROR, f'no valid tube: {exc}', route.route_id)
+            self._status(MissionStatus.ERROR, f'no valid tube for {route.route_id!r}: {exc}',
+                         route.route_id)
             return
         now = self.get_clock().now().to_msg()
         tube = tube_to_msg(plan, route.route_id, self._seed)
