@@ -112,12 +112,12 @@ class MavlinkLink:
 
     @property
     def local_port(self):
-        """The UDP port this link receives on (None for non-UDP links)."""
+        """Return the UDP port this link receives on (None for non-UDP links)."""
         return self._sock.getsockname()[1] if self._sock is not None else None
 
     @property
     def signing(self):
-        """True when MAVLink 2 signing is on for this link."""
+        """Tell whether MAVLink 2 signing is on for this link."""
         return self.mav.signing.secret_key is not None
 
     @property

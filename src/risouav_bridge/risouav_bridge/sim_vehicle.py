@@ -84,12 +84,12 @@ class Dynamics:
 
     @property
     def velocity(self):
-        """Ground velocity (ENU, m/s) from the model inputs (without wind)."""
+        """Return the ground speed vector (ENU, m/s) of the model inputs, wind excluded."""
         return np.array([self.v * math.cos(self.theta), self.v * math.sin(self.theta), self.u])
 
     @property
     def on_ground(self):
-        """True when resting on the ground (within 2 cm)."""
+        """Tell whether the vehicle rests on the ground (within 2 cm)."""
         return self.p[2] - self.ground_z < 0.02
 
     def step(self, dt, v_cmd, u_cmd, w_cmd, wind=None, free_fall=False):
@@ -153,7 +153,7 @@ class PositionController:
         self._translating = False
 
     def command(self, dyn, target, dt):
-        """Inputs (v, u, omega) that move dyn towards target."""
+        """Compute the inputs (v, u, omega) that move dyn towards target."""
         lim = dyn.limits
         vd = np.zeros(2)
         if target.position is not None:
@@ -244,17 +244,17 @@ class Battery:
 
     @property
     def remaining(self):
-        """Remaining fraction 0..1."""
+        """Return the remaining fraction 0..1."""
         return max(0.0, 1.0 - self.consumed_j / self.capacity_j)
 
     @property
     def voltage(self):
-        """Pack voltage (V)."""
+        """Return the pack potential in V."""
         return self.cells * (3.5 + 0.7 * self.remaining)
 
     @property
     def current(self):
-        """Current draw (A)."""
+        """Return the current draw (A)."""
         return self.power / self.voltage
 
     def step(self, dt, v_h, u, armed, in_air):

@@ -13,7 +13,7 @@ _DOMAIN_BASE = 101
 
 
 def free_udp_port():
-    """A UDP port on 127.0.0.1 that nobody uses right now."""
+    """Return a UDP port on 127.0.0.1 that nobody uses right now."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(('127.0.0.1', 0))
     port = s.getsockname()[1]
@@ -22,7 +22,7 @@ def free_udp_port():
 
 
 def unique_domain():
-    """A ROS_DOMAIN_ID for this test process in 101..199 (the conftest uses 1..100)."""
+    """Return a ROS_DOMAIN_ID in 101..199 for this test (the conftest uses 1..100)."""
     return _DOMAIN_BASE + (os.getpid() * 7 + int(time.monotonic() * 1000)) % 99
 
 
@@ -55,7 +55,7 @@ class Process:
 
     @property
     def output(self):
-        """Everything the process printed so far."""
+        """Return everything the process printed so far."""
         return ''.join(self.lines)
 
     def stop(self):
@@ -156,7 +156,7 @@ class RosProbe:
         self.setpoint_pub.publish(msg)
 
     def bridge_counters(self):
-        """The bridge's last diagnostics values as a dict of str."""
+        """Return the bridge's last diagnostics values as a dict of str."""
         for arr in reversed(self.diagnostics):
             for st in arr.status:
                 if 'mavlink_bridge' in st.name:
@@ -165,7 +165,7 @@ class RosProbe:
 
     @property
     def step(self):
-        """The bridge's last reported offboard step name."""
+        """Return the bridge's last reported offboard step name."""
         return self.status[-1].state_name if self.status else None
 
     def close(self):
@@ -187,12 +187,12 @@ def start_pair(procs, sim_args=(), bridge_params=(), bridge_first=True):
 
 
 def sim_counters(sim):
-    """Counters from risouav_sim's 'stopped' line (after it was stopped)."""
+    """Return the counters of risouav_sim's 'stopped' line (after it was stopped)."""
     line = sim.wait_for('risouav_sim stopped:', 5)
     return {k: int(v) for k, v in (kv.split('=') for kv in line.split(':', 1)[1].split())}
 
 
 def sim_port(sim):
-    """The UDP port risouav_sim receives on (from its ready line)."""
+    """Return the UDP port risouav_sim receives on (from its ready line)."""
     line = sim.wait_for('local_port=', 5)
     return int(line.split('local_port=')[1].split()[0])

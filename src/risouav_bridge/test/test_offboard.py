@@ -1,0 +1,237 @@
+"""The offboard sequence state machine against the real SimVehicle, in simulated time."""
+
+import math
+
+import numpy as np
+
+from risouav_bridge import offboard, px4
+from risouav_bridge.mavlink_link import MavlinkLink
+from risouav_bridge.sim_vehicle import SimVehicle
+
+
+class Loop:
+    """
+    The sequence against the real SimVehicle in one process, in simulated time.
+
+    Both ends are real MavlinkLink endpoints on UDP loopback; the sim is stepped at 100 Hz,
+    the sequence at 20 Hz, with no wall-clock waiting.
+    """
+
+    def __init__(self, **sim_args):
+        self.gcs = MavlinkLink('udpin:127.0.0.1:0', 1, 191)
+        self.vlink = MavlinkLink(f'udpout:127.0.0.1:{self.gcs.local_port}', 1, 1)
+        self.sim = SimVehicle(self.vlink, log=lambda s: None, **sim_args)
+        self.v = offboard.Vehicle()
+        self.t = 0.0
+        self.k = 0
+        self.sent = []
+
+    def close(self):
+        self.gcs.close()
+        self.vlink.close()
+
+    def _drain(self, seq):
+        for m in self.gcs.recv(0.0):
+            kind = m.get_type()
+            if kind == 'HEARTBEAT':
+                self.v.connected = True
+                self.v.armed = bool(m.base_mode & 128)
+                self.v.custom_mode = m.custom_mode
+                self.v.heartbeat_time = self.t
+            elif kind == 'LOCAL_POSITION_NED':
+                self.v.position = px4.ned_to_enu([m.x, m.y, m.z])
+            elif kind == 'ATTITUDE':
+                self.v.yaw = px4.yaw_ned_to_enu(m.yaw)
+            elif kind == 'EXTENDED_SYS_STATE':
+                self.v.landed_state = m.landed_state
+            elif kind == 'COMMAND_ACK':
+                seq.on_ack(m.command, m.result, self.t)
+
+    def run(self, seq, seconds, on_tick=None):
+        end = self.t + seconds
+        while self.t < end:
+            self.sim.step(self.t)
+            self.sim.telemetry(self.t)
+            for _ in range(3):
+                self._drain(seq)
+            if self.k % 5 == 0:
+                for command, params in seq.update(self.t, self.v):
+                    self.sent.append((self.t, command, params))
+                    self.gcs.send(self.gcs.mav.command_long_encode(1, 1, command, 0, *params))
+                tgt = seq.target
+                if tgt is not None:
+                    pos = px4.enu_to_ned(tgt.position)
+                    self.gcs.send(self.gcs.mav.set_position_target_local_ned_encode(
+                        0, 1, 1, 1, px4.position_target_mask(False, tgt.yaw is not None),
+                        *map(float, pos), 0, 0, 0, 0, 0, 0,
+                        px4.yaw_enu_to_ned(tgt.yaw) if tgt.yaw is not None else 0.0, 0))
+            for m in self.vlink.recv(0.0):
+                self.sim.handle(m, self.t)
+            if on_tick:
+                on_tick(self.t)
+            self.k += 1
+            self.t = self.k * 0.01
+        return self.t
+
+
+def started(config=None, **sim_args):
+    loop = Loop(**sim_args)
+    seq = offboard.OffboardSequence(config)
+    loop.run(seq, 1.5)  # first HEARTBEAT and position
+    ok, _ = seq.start(loop.t, loop.v)
+    assert ok and seq.step == offboard.STREAMING
+    return loop, seq
+
+
+def test_sequence_streams_then_offboard_then_arms_then_takes_off():
+    loop, seq = started(offboard.Config(takeoff_altitude=5.0))
+    try:
+        t0 = loop.t
+        loop.run(seq, 1.0)
+        assert seq.target is not None and not loop.sent  # stream first, no command yet
+        loop.run(seq, 14.0)
+        assert seq.step == offboard.FOLLOWING, seq.transitions
+        first = loop.sent[0]
+        assert first[1] == px4.MAV_CMD_DO_SET_MODE and first[2][:3] == (1.0, 6.0, 0.0)
+        assert first[0] - t0 > 1.0  # only after > 1 s of streaming
+        steps = [s for _, s, _ in seq.transitions]
+        assert steps[:5] == ['STREAMING', 'SET_OFFBOARD', 'ARMING', 'TAKEOFF', 'FOLLOWING']
+        assert abs(loop.v.position[2] - 5.0) < 0.5
+        assert loop.sim.mode == px4.OFFBOARD and loop.sim.armed
+    finally:
+        loop.close()
+
+
+def test_ack_without_effect_is_retried_with_backoff_then_fails():
+    """PX4 ACKs the packed word as a no-op: the HEARTBEAT decides, not the ACK."""
+    cfg = offboard.Config(max_attempts=3)
+    v = offboard.Vehicle()
+    tr = offboard.CommandTracker('OFFBOARD', px4.MAV_CMD_DO_SET_MODE, (1, 6, 0),
+                                 lambda veh: veh.custom_mode == px4.OFFBOARD, cfg)
+    sends = []
+    t = 0.0
+    while t < 20.0 and tr.poll(t, v) != 'failed':
+        if tr.sent_at == t:
+            sends.append(t)
+            tr.on_ack(px4.MAV_RESULT_ACCEPTED, t + 0.01)
+        v.heartbeat_time = math.floor(t)  # 1 Hz, never showing OFFBOARD
+        t = round(t + 0.05, 2)
+    assert 'failed after 3 attempts' in tr.failure
+    assert len(sends) == 3 and sends[2] - sends[1] > sends[1] - sends[0]
+
+
+def test_denied_ends_at_once_and_confirmed_needs_a_later_heartbeat():
+    cfg = offboard.Config()
+    v = offboard.Vehicle()
+    tr = offboard.CommandTracker('ARM', 400, (1,), lambda veh: veh.armed, cfg)
+    assert tr.poll(0.0, v) == 'send'
+    tr.on_ack(px4.MAV_RESULT_DENIED, 0.1)
+    assert tr.poll(0.2, v) == 'failed' and 'DENIED' in tr.failure
+    tr = offboard.CommandTracker('ARM', 400, (1,), lambda veh: veh.armed, cfg)
+    tr.poll(0.0, v)
+    v.armed = True
+    v.heartbeat_time = 0.05  # a HEARTBEAT from before the ACK does not confirm
+    tr.on_ack(px4.MAV_RESULT_ACCEPTED, 0.1)
+    assert tr.poll(0.2, v) == 'wait'
+    v.heartbeat_time = 0.9
+    assert tr.poll(1.0, v) == 'done'
+
+
+def test_offboard_rejected_while_the_stream_is_young_is_retried():
+    """A too-short warm-up is answered TEMPORARILY_REJECTED by the sim, then retried."""
+    cfg = offboard.Config(takeoff_altitude=3.0)
+    cfg.stream_warmup = 0.3  # below PX4's 1 s on purpose (Config refuses it)
+    loop, seq = started(cfg)
+    try:
+        loop.run(seq, 14.0)
+        assert seq.step == offboard.FOLLOWING, seq.transitions
+        modes = [s for s in loop.sent if s[1] == px4.MAV_CMD_DO_SET_MODE]
+        assert len(modes) >= 2
+    finally:
+        loop.close()
+
+
+def test_takeoff_goes_to_the_first_setpoint_altitude_and_geofence_clamps():
+    cfg = offboard.Config(box_min=(-5, -5, 2), box_max=(5, 5, 30))
+    loop, seq = started(cfg)
+    try:
+        assert seq.on_setpoint(loop.t, [1.0, 1.0, 6.0])
+        assert not seq.on_setpoint(loop.t, [math.nan, 0.0, 1.0])
+        assert seq.counters['setpoints_invalid'] == 1
+        loop.run(seq, 6.0)
+        assert seq.takeoff_z == 6.0
+        seq.on_setpoint(loop.t, [50.0, 0.0, 100.0], velocity=[3.0, 0.0, 0.0])
+        assert seq.counters['setpoints_clamped'] == 1
+        assert list(seq.setpoint.position) == [5.0, 0.0, 30.0]
+        assert seq.setpoint.velocity is None
+    finally:
+        loop.close()
+
+
+def test_stale_setpoints_are_never_replayed():
+    loop, seq = started(offboard.Config(setpoint_timeout=0.5, takeoff_altitude=3))
+    try:
+        loop.run(seq, 12.0)
+        assert seq.step == offboard.FOLLOWING
+        t = loop.t
+        seq.on_setpoint(t, [4.0, 0.0, 3.0])
+        loop.run(seq, 0.3)
+        assert list(seq.target.position) == [4.0, 0.0, 3.0]
+        seen = []
+
+        def watch(now):
+            if seq.stale and not seen:
+                seen.append(loop.v.position.copy())
+        loop.run(seq, 0.4, on_tick=watch)  # now the setpoint is 0.7 s old
+        assert seq.stale and seq.status[0] == offboard.STATUS_OF_STEP[offboard.HOLDING]
+        assert np.allclose(seq.target.position, seen[0], atol=0.2)  # held where it was
+        assert seq.target.position[0] < 3.5  # not the stale target x = 4
+        seq.on_setpoint(loop.t, [2.0, 0.0, 3.0])
+        loop.run(seq, 0.1)
+        assert list(seq.target.position) == [2.0, 0.0, 3.0] and not seq.stale
+    finally:
+        loop.close()
+
+
+def test_leaving_offboard_or_losing_the_link_is_a_failsafe():
+    loop, seq = started(offboard.Config(takeoff_altitude=3))
+    try:
+        loop.run(seq, 12.0)
+        assert seq.step == offboard.FOLLOWING
+        loop.sim._set_mode(px4.AUTO_LOITER, 'test')  # e.g. a ground station took over
+        loop.run(seq, 1.5)
+        assert seq.step == offboard.FAILSAFE and 'AUTO.LOITER' in seq.message
+        assert seq.target is None
+        ok, _ = seq.start(loop.t, loop.v)
+        assert ok and seq.step == offboard.STREAMING
+        loop.v.connected = False
+        seq.update(loop.t, loop.v)
+        assert seq.step == offboard.FAILSAFE and 'link' in seq.message
+    finally:
+        loop.close()
+
+
+def test_land_then_landed_and_disarmed():
+    loop, seq = started(offboard.Config(takeoff_altitude=3))
+    try:
+        loop.run(seq, 12.0)
+        seq.land(loop.t, loop.v)
+        loop.run(seq, 12.0)
+        assert seq.step == offboard.LANDED, seq.transitions
+        assert loop.sent[-1][1] == px4.MAV_CMD_NAV_LAND
+        assert not loop.sim.armed and loop.sim.dyn.p[2] < 0.05
+    finally:
+        loop.close()
+
+
+def test_hold_streams_current_position_in_offboard():
+    loop, seq = started(offboard.Config(takeoff_altitude=3))
+    try:
+        loop.run(seq, 12.0)
+        ok, msg = seq.hold(loop.t, loop.v)
+        assert ok and seq.step == offboard.HOLDING and 'offboard' in msg
+        assert np.allclose(seq.target.position, loop.v.position)
+        seq.start(loop.t, loop.v)
+        assert seq.step == offboard.FOLLOWING
+    finally:
+        loop.close()
