@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from risouav_planner.stage2 import solve_horizon
+from risouav_planner.stage2 import prepare_slots, solve_horizon
 
 
 @dataclass
@@ -42,6 +42,9 @@ class RecedingHorizon:
         self.solve_times = []
         self._first_slot = None
         self._last = None
+        # Sample every slot of the tube once, ahead of the flight: the per-slot solve then only
+        # runs the DP, and the extra samples keep consecutive slots reachable.
+        self.prepare_s = prepare_slots(scenario, tube, route, rng)
 
     def _start_command(self):
         return Command(np.array(self.tube.centres[0], float), np.zeros(3),
