@@ -29,6 +29,11 @@ def _frame(ax, scenario, title):
     _buildings(ax, scenario.world)
 
 
+def draw_map(ax, scenario, title):
+    """Draw the map (buildings, route, base stations) on a 3D axis, as in Fig. 5 and 6."""
+    _frame(ax, scenario, title)
+
+
 def _layers(tube):
     p = tube.problem
     return [p.layer(k)[0] for k in range(p.num_steps + 1)]

@@ -39,6 +39,7 @@ class RecedingHorizonNode(Node):
         self._status_pub = self.create_publisher(MissionStatus, 'receding_horizon/status', 10)
         self._routes = {}
         self._tube_msg = None
+        self._tubes = {}
         self._rh = None
         self._rh_stamp = None
         self._vehicle = None
@@ -60,15 +61,19 @@ class RecedingHorizonNode(Node):
         self._install()
 
     def _on_tube(self, msg):
-        self._tube_msg = msg
+        self._tubes[msg.route_id] = msg
         self._install()
 
     def _install(self):
-        msg = self._tube_msg
+        """Follow the newest tube of the route the ambulance reports it is driving."""
+        want = self._mt.route_id if self._mt is not None and self._mt.route_id else None
+        if want is None and self._tubes:
+            want = next(reversed(self._tubes))
+        msg = self._tubes.get(want)
         if msg is None or msg.route_id not in self._routes:
             return
-        if self._rh is not None and self._rh.tube.seed == msg.seed and \
-                self._rh_stamp == (msg.header.stamp.sec, msg.header.stamp.nanosec):
+        stamp = (msg.route_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if self._rh is not None and self._rh_stamp == stamp:
             return
         route = self._routes[msg.route_id]
         if len(msg.spheres) != len(route.route_points):
@@ -78,8 +83,10 @@ class RecedingHorizonNode(Node):
         tube = tube_plan_from_msg(msg, route)
         self._rh = RecedingHorizon(self._scenario, tube, route,
                                    np.random.default_rng(self._seed), self._horizon_slots)
-        self._rh_stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        self.get_logger().info(f'following tube of route {msg.route_id!r}')
+        self._rh_stamp = stamp
+        self._tube_msg = msg
+        self.get_logger().info(f'following tube of route {msg.route_id!r} (slots sampled in '
+                               f'{self._rh.prepare_s:.2f} s)')
 
     def _on_vehicle(self, msg):
         if np.isfinite([msg.position.x, msg.position.y, msg.position.z]).all():
@@ -87,8 +94,11 @@ class RecedingHorizonNode(Node):
 
     def _on_mt(self, msg):
         if np.isfinite([msg.position.x, msg.position.y, msg.route_time]).all():
+            changed = self._mt is None or self._mt.route_id != msg.route_id
             self._mt = msg
             self._rate.add(time.monotonic(), msg.route_time)
+            if changed:
+                self._install()
 
     def _tick(self):
         self._ticks += 1
