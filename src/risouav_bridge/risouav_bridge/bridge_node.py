@@ -261,6 +261,7 @@ class MavlinkBridge(Node):
         mtype = msg.get_type()
         now = time.monotonic()
         v = self._vehicle
+        publish = False
         with self._lock:
             if mtype == 'HEARTBEAT':
                 if msg.get_srcComponent() != self._p['target_component'] or msg.autopilot == 8:
@@ -282,7 +283,7 @@ class MavlinkBridge(Node):
                 self._time_boot = msg.time_boot_ms / 1000.0
                 v.position = px4.ned_to_enu([msg.x, msg.y, msg.z])
                 self._velocity = px4.ned_to_enu([msg.vx, msg.vy, msg.vz])
-                self._publish_state()
+                publish = True
             elif mtype == 'ATTITUDE':
                 v.yaw = px4.yaw_ned_to_enu(msg.yaw)
             elif mtype == 'EXTENDED_SYS_STATE':
@@ -307,6 +308,8 @@ class MavlinkBridge(Node):
                 self.get_logger().info(f'vehicle: {msg.text}')
             elif mtype == 'TIMESYNC' and msg.tc1 == 0:
                 self._link.send(self._link.mav.timesync_encode(time.monotonic_ns(), msg.ts1))
+        if publish:  # outside the lock: a setpoint arriving meanwhile goes out at once
+            self._publish_state()
 
     # ---- ROS out ---------------------------------------------------------------------------
 
