@@ -15,15 +15,18 @@ import collections
 import datetime
 import os
 import re
+import signal
 import sys
 import threading
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from risouav_bridge.mcap_io import BagWriter, ROSBAG2_CHUNK_SIZE
 from risouav_bridge.mcap_schema import INFINITE_DURATION, message_definition, SchemaNotFound
 from risouav_planner.ros_util import Diagnostics
@@ -71,6 +74,42 @@ def topic_selected(name, topics, include, exclude, include_hidden=False):
     return not (exclude is not None and exclude.search(name))
 
 
+class SequenceGaps:
+    """
+    Count messages missing from the publishers' sequence numbers: drops measured, not guessed.
+
+    DDS numbers each writer's samples 1, 2, 3, ...; on a topic with exactly one publisher a
+    jump from n to n + k (k > 1) means k - 1 messages never reached the recorder (lost in DDS
+    before the callback, e.g. reader history overflow). Topics with several publishers
+    interleave their numbers, so they are not counted (`set_single(key, False)`); a number
+    that goes back (publisher restarted) only resets the count's reference.
+    """
+
+    def __init__(self):
+        self.missing = 0
+        self.per_key = collections.Counter()
+        self._last = {}
+        self._off = set()
+
+    def set_single(self, key, single):
+        """Enable (one publisher) or disable (several, or none) counting on a topic."""
+        if single:
+            self._off.discard(key)
+        elif key not in self._off:
+            self._off.add(key)
+            self._last.pop(key, None)
+
+    def see(self, key, seq):
+        """Account for a received publication sequence number on topic key."""
+        if key in self._off:
+            return
+        last = self._last.get(key)
+        if last is not None and seq > last + 1:
+            self.missing += seq - last - 1
+            self.per_key[key] += seq - last - 1
+        self._last[key] = seq
+
+
 class McapRecorder(Node):
     """Discovers topics, subscribes raw with matched QoS, and hands messages to the writer."""
 
@@ -91,6 +130,7 @@ class McapRecorder(Node):
             'discovery_interval': (0.2, 'period of topic discovery, s'),
             'queue_size': (1000000, 'messages buffered for the writer before dropping'),
             'subscription_depth': (1000, 'minimum history depth of the subscriptions'),
+            'take_batch': (10000, 'most messages taken from one subscription per callback'),
             'fsync': (True, 'fsync the file after every flush'),
             'executor': ('single', 'single: rclpy executor, with publish timestamps; events: '
                                    'the faster EventsExecutor, whose callbacks get no message '
@@ -106,6 +146,7 @@ class McapRecorder(Node):
         self._include_hidden = p['include_hidden']
         self._depth = int(p['subscription_depth'])
         self._queue_size = int(p['queue_size'])
+        self._take_batch = max(1, int(p['take_batch']))
         if p['executor'] not in ('single', 'events'):
             raise ValueError(f"executor must be single or events, not {p['executor']!r}")
         self.executor_kind = p['executor']
@@ -118,6 +159,9 @@ class McapRecorder(Node):
         self._wake = threading.Event()
         self._stop = False
         self._subs = {}
+        self._sub_keys = {}
+        self._takers = {}  # topic -> [subscription, msg type, on_message]
+        self._gaps = SequenceGaps()
         self._skipped = set()
         self._next_key = 0
         self.received = 0
@@ -134,6 +178,7 @@ class McapRecorder(Node):
     # -- discovery ---------------------------------------------------------------------------
     def discover(self):
         """Subscribe to every new topic that has publishers and passes the filters."""
+        self._check_publishers()
         for name, types in self.get_topic_names_and_types():
             if name in self._subs or name in self._skipped:
                 continue
@@ -162,32 +207,70 @@ class McapRecorder(Node):
                                 [qos_to_dict(o) for o in offers], type_hash,
                                 pub_depth if latched else 0))
             msg_type = _import_type(type_name)
-            self._subs[name] = self.create_subscription(
-                msg_type, name, self._make_callback(key), qos, raw=True)
+            holder = []
+            on_message, callback = self._make_callback(key, holder)
+            self._subs[name] = self.create_subscription(msg_type, name, callback, qos, raw=True)
+            holder.extend((self._subs[name], msg_type, on_message))
+            self._takers[name] = holder
+            self._sub_keys[name] = key
             self.get_logger().info(
                 f'recording {name} ({type_name}, {qos.reliability.name.lower()}, '
                 f'{qos.durability.name.lower()})')
 
-    def _make_callback(self, key):
+    def _check_publishers(self):
+        for name, sub in self._subs.items():
+            self._gaps.set_single(self._sub_keys[name], sub.get_publisher_count() == 1)
+
+    def _make_callback(self, key, holder):
+        """
+        Build the callbacks of topic `key`: queue the message, then drain the subscription.
+
+        The executor delivers one message per wait; taking every further message already in
+        the DDS reader history in the same call (up to `take_batch`) removes the executor's
+        per-message cost, which is what limited the recorder to ~6,500 small msgs/s. Only
+        tuples are appended here; the writer thread does the rest. Returns (on_message, the
+        executor's callback); `holder` is filled with [subscription, msg type, on_message].
+        """
         queue = self._queue
+        append = queue.append
         limit = self._queue_size
+        batch = self._take_batch
+        gaps = self._gaps
+        with_info = self.executor_kind == 'single'
 
-        def on_message(data, info):
-            self.received += 1
-            if len(queue) >= limit:
-                self.dropped += 1
-                return
-            queue.append((key, info['received_timestamp'], info['source_timestamp'],
-                          info.get('publication_sequence_number', 0), data))
-
-        def on_message_only(data):
-            self.received += 1
-            if len(queue) >= limit:
-                self.dropped += 1
-                return
-            now = time.time_ns()
-            queue.append((key, now, now, 0, data))
-        return on_message if self.executor_kind == 'single' else on_message_only
+        def on_message(data, info):  # two parameters: rclpy then passes the message info
+            if info is None:
+                now = time.time_ns()
+                info = {'received_timestamp': now, 'source_timestamp': now}
+            n = 0
+            dropped = 0
+            handle = holder[0].handle if holder else None
+            while True:
+                n += 1
+                seq = info.get('publication_sequence_number') or 0
+                if seq:
+                    gaps.see(key, seq)
+                if len(queue) >= limit:
+                    dropped += 1
+                else:
+                    append((key, info['received_timestamp'], info['source_timestamp'], seq,
+                            data))
+                if handle is None or n >= batch:
+                    break
+                try:
+                    with handle:
+                        taken = handle.take_message(holder[1], True)
+                except InvalidHandle:  # destroyed while closing
+                    break
+                if taken is None:
+                    break
+                data, info = taken
+                if not with_info:
+                    now = time.time_ns()
+                    info = {'received_timestamp': now, 'source_timestamp': now}
+            self.received += n
+            self.dropped += dropped
+        return on_message, (on_message if with_info else (lambda data: on_message(data, None)))
 
     # -- writing -----------------------------------------------------------------------------
     def _write_loop(self):
@@ -218,18 +301,50 @@ class McapRecorder(Node):
         """Return the counts of received, written and dropped messages."""
         return {'received': self.received, 'written': self.writer.written,
                 'dropped': self.dropped + len(self._queue) * (self.write_error is not None),
-                'queued': len(self._queue), 'topics': self._next_key}
+                'seq_gaps': self._gaps.missing, 'queued': len(self._queue),
+                'topics': self._next_key}
 
     def _report(self):
         s = self.stats()
-        level = 'ok' if not (s['dropped'] or self.write_error) else 'warn'
+        level = 'ok' if not (s['dropped'] or s['seq_gaps'] or self.write_error) else 'warn'
         self._diag.report(level, f'recording to {self.output}', file=self.output, **s)
 
+    def drain(self, timeout=5.0):
+        """
+        Take what the DDS readers already hold before closing; returns the messages taken.
+
+        Messages acknowledged by DDS but not yet delivered to a callback are in the readers'
+        histories: stopping without taking them would lose them.
+        """
+        deadline = time.monotonic() + timeout
+        taken = 0
+        busy = True
+        while busy and time.monotonic() < deadline:
+            busy = False
+            for sub, msg_type, on_message in list(self._takers.values()):
+                before = self.received
+                try:
+                    with sub.handle:
+                        first = sub.handle.take_message(msg_type, True)
+                except InvalidHandle:
+                    continue
+                if first is None:
+                    continue
+                data, info = first
+                if self.executor_kind != 'single':
+                    info = None
+                on_message(data, info)
+                taken += self.received - before
+                busy = True
+        return taken
+
     def close(self):
-        """Stop subscriptions, drain the queue, finalise the bag; returns the stats."""
+        """Drain the readers, stop subscriptions and the writer, finalise the bag; stats."""
+        self.drain()
         for sub in self._subs.values():
             self.destroy_subscription(sub)
         self._subs.clear()
+        self._takers.clear()
         self._stop = True
         self._thread.join()
         if self.write_error is None:
@@ -245,7 +360,17 @@ def _import_type(type_name):
 
 def main(args=None):
     """Entry point of the mcap_recorder executable."""
-    rclpy.init(args=args)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()  # the spin loop below notices within its 0.1 s wait
+
+    # rclpy's own handlers would shut the context down under the executor (and, with the
+    # EventsExecutor, not end spin()); ours only ask the loop to stop, so that the readers
+    # can still be drained and the bag finalised while the context is valid.
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
@@ -257,7 +382,8 @@ def main(args=None):
             executor = SingleThreadedExecutor()
         executor.add_node(node)
         print(f'mcap_recorder: ready, recording to {node.output}', flush=True)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a recorder that cannot start says why and exits non-zero
@@ -267,7 +393,8 @@ def main(args=None):
         if node is not None:
             s = node.close()
             print(f"mcap_recorder: received {s['received']} written {s['written']} "
-                  f"dropped {s['dropped']} topics {s['topics']} -> {node.output}", flush=True)
+                  f"dropped {s['dropped']} seq_gaps {s['seq_gaps']} topics {s['topics']} "
+                  f"-> {node.output}", flush=True)
             if node.write_error is not None or s['dropped']:
                 code = code or 3
             node.destroy_node()
