@@ -6,6 +6,7 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
 from risouav_msgs.msg import AmbulanceState, LinkQuality, PhaseShifts
 from risouav_planner import channel
 from risouav_planner.conversions import point, quaternion_yaw
@@ -46,7 +47,8 @@ class Beamformer(Node):
         self._count = 0
         self._errors = 0
         self.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
-        self.create_subscription(PoseStamped, 'vehicle_pose', self._on_pose, 10)
+        self.create_subscription(PoseStamped, 'vehicle_pose', self._on_pose,
+                                 qos_profile_sensor_data)
 
     def _on_mt(self, msg):
         p = np.array([msg.position.x, msg.position.y, 0.0])

@@ -9,6 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
+from rclpy.qos import qos_profile_sensor_data
 from risouav_msgs.msg import AmbulanceState, LinkQuality, PhaseShifts
 from risouav_planner import channel
 from risouav_planner.conversions import yaw_quaternion
@@ -41,7 +42,7 @@ def test_phase_shifts_focus_the_flown_geometry_and_garbage_is_survived(beamforme
     sc = load_scenario(SCENARIO)
     node = test_node.node
     mt_pub = node.create_publisher(AmbulanceState, 'ambulance/state', 10)
-    pose_pub = node.create_publisher(PoseStamped, 'vehicle_pose', 10)
+    pose_pub = node.create_publisher(PoseStamped, 'vehicle_pose', qos_profile_sensor_data)
     phases = test_node.collect(PhaseShifts, 'phase_shifts')
     links = test_node.collect(LinkQuality, 'link_quality')
     diags = test_node.collect(DiagnosticArray, '/diagnostics')

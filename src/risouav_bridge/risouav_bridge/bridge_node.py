@@ -52,6 +52,8 @@ PARAMETERS = [
     ('signing_key_file', '', 'MAVLink 2 signing key file (32 bytes or 64 hex chars); '
      'empty = signing off', True, None),
     ('publish_raw', True, 'publish every MAVLink packet on mavlink/raw', True, None),
+    ('scenario', '', 'scenario directory: when set, the geofence box is the map bounds and the '
+     'altitude band tops out at Z_max', True, None),
 ]
 
 
@@ -70,6 +72,12 @@ class MavlinkBridge(Node):
         self._p = p
         box_min = list(p['geofence_min_xy']) + [p['altitude_min']]
         box_max = list(p['geofence_max_xy']) + [p['altitude_max']]
+        if p['scenario']:
+            from risouav_planner.scenario import load_scenario
+            sc = load_scenario(p['scenario'])
+            lo, hi = sc.world.bounds
+            box_min = [float(lo[0]), float(lo[1]), p['altitude_min']]
+            box_max = [float(hi[0]), float(hi[1]), float(sc.limits.z_max)]
         if len(box_min) != 3 or len(box_max) != 3:
             raise ValueError('geofence_min_xy and geofence_max_xy take two values [x, y]')
         self._cfg = offboard.Config(

@@ -14,6 +14,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import socket
 import sys
 import threading
@@ -27,7 +28,7 @@ from risouav_planner.errors import RisouavError
 LAUNCH_FILE = 'mission.launch.yaml'
 TRACK_COLUMNS = ['t', 'x', 'y', 'z', 'yaw', 'mt_x', 'mt_y', 'bs', 'los_bsru', 'los_rumt',
                  'los_bsmt', 'snr_db', 'snr_db_reported', 'route_time', 'segment', 'slot',
-                 'vx', 'vy', 'vz', 'mode', 'setpoint_x', 'setpoint_y', 'setpoint_z']
+                 'vx', 'vy', 'vz', 'mode', 'setpoint_x', 'setpoint_y', 'setpoint_z', 'time_boot']
 
 
 def free_udp_port():
@@ -181,6 +182,10 @@ def run_mission(ns):
     scenario = load_scenario(ns.scenario)
     os.makedirs(ns.out, exist_ok=True)
     record = os.path.abspath(ns.record or os.path.join(ns.out, 'mission.mcap'))
+    if not ns.record and os.path.isdir(record):
+        shutil.rmtree(record)  # the default recording is part of DIR's outputs: replaced
+    elif ns.record and os.path.exists(record):
+        raise MissionError(f'--record {ns.record}: already exists (choose a new name)')
     port = ns.mavlink_port or free_udp_port()
     args = {'scenario': os.path.abspath(ns.scenario), 'mavlink_port': str(port),
             'record': record, 'seed': str(ns.seed), 'late_factor': str(ns.late_factor),
@@ -315,7 +320,7 @@ def evaluate_flight(scenario, rows, setpoints, tube, out):
                          'los': bool(np.all(both[sel]))})
     # Motion on the autopilot's own clock (time_boot), where it is reported.
     clock = tb if np.all(np.diff(tb) > 0) else t
-    maxima = motion_maxima(clock, uav, vel)
+    maxima = motion_maxima(clock, uav, vel, yaws=[r['yaw'] for r in rows])
     err = np.linalg.norm(uav - np.array([[r['setpoint_x'], r['setpoint_y'], r['setpoint_z']]
                                          for r in rows]), axis=1)
     snr_min = scenario.channel.snr_min_db
@@ -335,7 +340,10 @@ def evaluate_flight(scenario, rows, setpoints, tube, out):
         'max_speed': {'horizontal': maxima['v_h'], 'vertical': maxima['u'],
                       'v_max': lim.v_max, 'u_max': lim.u_max},
         'max_acceleration': {'horizontal': maxima['a_h'], 'vertical': maxima['a_v'],
+                             'horizontal_vector': maxima['a_h_vector'],
                              'v_dot_max': lim.v_dot_max, 'u_dot_max': lim.u_dot_max},
+        'max_yaw_rate': {'w': maxima['w'], 'w_dot': maxima['w_dot'], 'w_max': lim.w_max,
+                         'w_dot_max': lim.w_dot_max},
         'tracking_error': percentile_summary(err),
         'energy': _paper_energy(scenario, rows),
         'energy_joules': joules,

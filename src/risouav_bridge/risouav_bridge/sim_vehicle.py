@@ -765,12 +765,36 @@ def build_parser():
     p.add_argument('--signing-key-file', default='',
                    help='MAVLink 2 signing key (32 raw bytes or 64 hex chars); empty: off')
     p.add_argument('--duration', type=float, default=None, help='stop after this sim time, s')
+    p.add_argument('--scenario', default='',
+                   help='scenario directory: start on the ground under its UAV start pose, with '
+                        'its limits of (1) and (14) (explicit options still win)')
     return p
+
+
+def _scenario_defaults(path):
+    """Option defaults taken from a scenario: the start pose's ground point and the limits."""
+    from risouav_planner.scenario import load_scenario
+    sc = load_scenario(path)
+    lim = sc.limits
+    x, y, _ = sc.uav_start
+    return {'start': [float(x), float(y), 0.0], 'start_yaw': float(sc.uav_start_yaw),
+            'v_max': lim.v_max, 'u_max': lim.u_max, 'w_max': lim.w_max,
+            'v_dot_max': lim.v_dot_max, 'u_dot_max': lim.u_dot_max,
+            'w_dot_max': lim.w_dot_max}
 
 
 def main(argv=None):
     """Entry point of the risouav_sim executable."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.scenario:
+        from risouav_planner.errors import RisouavError
+        try:
+            parser.set_defaults(**_scenario_defaults(args.scenario))
+        except RisouavError as exc:
+            print(f'risouav_sim: {exc}', file=sys.stderr, flush=True)
+            return 2
+        args = parser.parse_args(argv)
     stop = []
 
     def on_signal(signum, frame):

@@ -54,18 +54,23 @@ def link_samples(scenario, uav, mt):
     }
 
 
-def motion_maxima(times, positions, velocities=None, window=0.5):
+def motion_maxima(times, positions, velocities=None, yaws=None, window=0.5):
     """
     Maximum speeds and accelerations of a sampled trajectory, for the limits of (1) and (14).
 
-    Velocities default to finite differences of the positions. Accelerations are differences of
-    velocity over at least `window` seconds, so that sampling jitter does not read as a spike.
-    Returns v_h (horizontal speed, m/s), u (vertical speed, m/s), a_h and a_v (m/s^2).
+    Velocities default to finite differences of the positions. Accelerations are differences
+    over at least `window` seconds, so that sampling jitter does not read as a spike. As in
+    (14), a_h is the rate of change of the horizontal speed v and a_v that of u; a_h_vector is
+    the change of the horizontal velocity vector (it includes the centripetal part of turning,
+    which (14) does not limit: the model (1) bounds turning by W_max instead). With yaws, w is
+    the largest yaw rate and w_dot its rate of change. Returns a dict of floats.
     """
     t = np.asarray(times, float)
     p = np.asarray(positions, float)
+    zero = {'v_h': 0.0, 'u': 0.0, 'a_h': 0.0, 'a_v': 0.0, 'a_h_vector': 0.0, 'w': 0.0,
+            'w_dot': 0.0}
     if len(t) < 2:
-        return {'v_h': 0.0, 'u': 0.0, 'a_h': 0.0, 'a_v': 0.0}
+        return zero
     if velocities is None:
         dt = np.diff(t)
         v = np.diff(p, axis=0) / dt[:, None]
@@ -73,19 +78,30 @@ def motion_maxima(times, positions, velocities=None, window=0.5):
     else:
         v = np.asarray(velocities, float)
         tv = t
-    out = {'v_h': float(np.max(np.hypot(v[:, 0], v[:, 1]))),
-           'u': float(np.max(np.abs(v[:, 2])))}
-    j = np.searchsorted(tv, tv + window)
-    i = np.flatnonzero(j < len(tv))
-    if i.size == 0:
-        out.update(a_h=0.0, a_v=0.0)
-        return out
-    j = j[i]
-    dv = v[j] - v[i]
-    dtv = (tv[j] - tv[i])[:, None]
-    a = dv / dtv
-    out['a_h'] = float(np.max(np.hypot(a[:, 0], a[:, 1])))
-    out['a_v'] = float(np.max(np.abs(a[:, 2])))
+    speed = np.hypot(v[:, 0], v[:, 1])
+    out = dict(zero, v_h=float(np.max(speed)), u=float(np.max(np.abs(v[:, 2]))))
+
+    def rate(x, tx):
+        j = np.searchsorted(tx, tx + window)
+        i = np.flatnonzero(j < len(tx))
+        if i.size == 0:
+            return np.zeros((0,) + x.shape[1:])
+        j = j[i]
+        d = (tx[j] - tx[i]).reshape((-1,) + (1,) * (x.ndim - 1))
+        return (x[j] - x[i]) / d
+
+    a = rate(v, tv)
+    if len(a):
+        out['a_h'] = float(np.max(np.abs(rate(speed, tv))))
+        out['a_v'] = float(np.max(np.abs(a[:, 2])))
+        out['a_h_vector'] = float(np.max(np.hypot(a[:, 0], a[:, 1])))
+    if yaws is not None and len(t) > 1:
+        yaw = np.unwrap(np.asarray(yaws, float))
+        w = rate(yaw, t)
+        if len(w):
+            out['w'] = float(np.max(np.abs(w)))
+            wd = rate(w, t[:len(w)])
+            out['w_dot'] = float(np.max(np.abs(wd))) if len(wd) else 0.0
     return out
 
 

@@ -28,7 +28,8 @@ class RouteListener(Node):
         self._pub = self.create_publisher(MapRouteMsg, 'route', LATCHED_QOS)
         self._diag = Diagnostics(self)
         self._route = None
-        self.create_subscription(MapRouteMsg, 'route_in', self._on_route, 10)
+        # latched: an ambulance that shared its route before this node started is still heard
+        self.create_subscription(MapRouteMsg, 'route_in', self._on_route, LATCHED_QOS)
         route_file = self.get_parameter('route_file').value
         if route_file:
             self._load_file(route_file)
