@@ -5,10 +5,14 @@ Topics are discovered while running (every `discovery_interval` s) and filtered 
 `topics` list or the `include`/`exclude` regexes. Each subscription requests the QoS that
 matches all of the topic's publishers, as rosbag2 does (reliable only when every publisher is
 reliable, transient_local only when every publisher is, so that latched messages are caught),
-and takes raw CDR bytes: no decode/encode in the hot path. Callbacks only append to a queue; a
-writer thread owns the MCAP writer, flushing at least every `flush_interval` s. SIGINT/SIGTERM
-finalise the file with its summary and metadata.yaml. Counts of received, written and dropped
-messages go to /diagnostics every second and to stdout at exit.
+and takes raw CDR bytes: no decode/encode in the hot path. A callback takes every message
+already waiting in its subscription (`take_batch`), not just the one the executor delivered, and
+only appends tuples to a queue; a writer thread owns the MCAP writer, flushing at least every
+`flush_interval` s. SIGINT/SIGTERM stop the spin loop, the readers are drained of what DDS
+already acknowledged, and the file is finalised with its summary and metadata.yaml (exit 0).
+Counts of received, written and dropped messages, and `seq_gaps` (messages missing from a
+single publisher's DDS sequence numbers: lost before the callback), go to /diagnostics every
+second and to stdout at exit.
 """
 
 import collections
@@ -132,9 +136,10 @@ class McapRecorder(Node):
             'subscription_depth': (1000, 'minimum history depth of the subscriptions'),
             'take_batch': (10000, 'most messages taken from one subscription per callback'),
             'fsync': (True, 'fsync the file after every flush'),
-            'executor': ('single', 'single: rclpy executor, with publish timestamps; events: '
-                                   'the faster EventsExecutor, whose callbacks get no message '
-                                   'info (publish time = receive time then)'),
+            'executor': ('single', 'single: rclpy executor, with publish timestamps and '
+                                   'sequence numbers; events: the EventsExecutor, whose '
+                                   'callbacks get no message info (publish time = receive '
+                                   'time, no seq_gaps)'),
         }
         for name, (default, text) in params.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=text, **ro))
@@ -166,6 +171,7 @@ class McapRecorder(Node):
         self._next_key = 0
         self.received = 0
         self.dropped = 0
+        self.peak_queued = 0  # deepest the writer's queue got: how far writing lagged
         self.write_error = None
         self._thread = threading.Thread(target=self._write_loop, name='mcap_writer',
                                         daemon=True)
@@ -280,6 +286,8 @@ class McapRecorder(Node):
         try:
             while True:
                 stop = self._stop
+                if len(queue) > self.peak_queued:
+                    self.peak_queued = len(queue)
                 while queue:
                     item = queue.popleft()
                     if item[0] == 'topic':
@@ -302,6 +310,7 @@ class McapRecorder(Node):
         return {'received': self.received, 'written': self.writer.written,
                 'dropped': self.dropped + len(self._queue) * (self.write_error is not None),
                 'seq_gaps': self._gaps.missing, 'queued': len(self._queue),
+                'peak_queued': self.peak_queued,
                 'topics': self._next_key}
 
     def _report(self):

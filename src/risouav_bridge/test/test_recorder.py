@@ -13,7 +13,7 @@ from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mcap_test_publisher import latched_messages, VOLATILE, volatile_message  # noqa: E402
-from mcap_test_util import start_publisher, start_recorder  # noqa: E402
+from mcap_test_util import Proc, start_publisher, start_recorder  # noqa: E402
 
 COUNT = 300
 
@@ -56,7 +56,7 @@ def _record(tmp_path, stop_signal, **params):
 def test_recorded_topics_open_in_rosbags_with_exact_counts(ros_domain, tmp_path):
     out, code, output = _record(tmp_path, signal.SIGINT)
     assert code == 0, output
-    assert 'dropped 0' in output, output
+    assert 'dropped 0 seq_gaps 0' in output, output
     counts, decoded, types, qos = _rosbags_read(out)
     for topic in VOLATILE:
         assert counts['/' + topic] == COUNT, (topic, counts)
@@ -115,3 +115,83 @@ def test_sigkill_leaves_a_file_recover_makes_valid(ros_domain, tmp_path):
            if r.channel.topic == '/vehicle_pose']
     assert got == sent
     assert not read_log(fixed).problems
+
+
+def test_events_executor_sigint_finalises_and_exits_0(ros_domain, tmp_path):
+    out, code, output = _record(tmp_path, signal.SIGINT, executor='events')
+    assert code == 0, output
+    assert 'dropped 0' in output, output
+    counts, decoded, _, _ = _rosbags_read(out)
+    for topic in VOLATILE:
+        assert counts['/' + topic] == COUNT, (topic, counts)
+    assert counts['/tube_path'] == 1
+    assert [m.data for m in decoded['/chatter']] == [f'message {i}' for i in range(COUNT)]
+
+
+BURST = 4000  # per topic; Fast DDS keeps at most 5000 samples per reader by default
+BURST_TOPICS = 4
+BURST_PUBLISHER = r'''
+import sys, time, rclpy
+from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+count, topics = int(sys.argv[1]), int(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node('burst_publisher')
+pubs = [node.create_publisher(String, f'/burst{k}', QoSProfile(depth=count))
+        for k in range(topics)]
+while not all(p.get_subscription_count() for p in pubs):
+    time.sleep(0.05)
+time.sleep(0.5)
+burst = [serialize_message(String(data=f'burst {i}')) for i in range(count)]
+for data in burst:  # pre-serialised: as fast as rclpy publishes
+    for pub in pubs:
+        pub.publish(data)
+for pub in pubs:
+    pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30))
+print('acked', flush=True)
+while True:
+    time.sleep(1.0)
+'''
+
+
+def test_stop_right_after_a_burst_keeps_every_acknowledged_message(ros_domain, tmp_path):
+    # take_batch 1: one message per executor wait, so most of a 16,000-message burst is still
+    # in the DDS reader histories (acknowledged) when SIGINT comes; the recorder must take it
+    # before finalising the bag.
+    out = tmp_path / 'burst'
+    rec = start_recorder(out, include='^/burst', take_batch=1, subscription_depth=BURST)
+    pub = None
+    try:
+        pub = Proc([sys.executable, '-u', '-c', BURST_PUBLISHER, str(BURST), str(BURST_TOPICS)])
+        pub.wait_for('acked', 60)
+        code = rec.stop(signal.SIGINT)
+    finally:
+        rec.stop(signal.SIGKILL)
+        if pub is not None:
+            pub.stop(signal.SIGKILL)
+    assert code == 0, rec.output
+    total = BURST * BURST_TOPICS
+    assert f'received {total} written {total} dropped 0 seq_gaps 0' in rec.output, rec.output
+    counts, decoded, _, _ = _rosbags_read(out)
+    for k in range(BURST_TOPICS):
+        assert [m.data for m in decoded[f'/burst{k}']] == [f'burst {i}' for i in range(BURST)]
+
+
+def test_sequence_gaps_count_missing_numbers_of_single_publishers():
+    from risouav_bridge.recorder_node import SequenceGaps
+    gaps = SequenceGaps()
+    for seq in (5, 6, 7, 10, 11, 15):  # first number seen is the reference: no gap before 5
+        gaps.see(0, seq)
+    assert gaps.missing == 2 + 3 and gaps.per_key[0] == 5
+    gaps.see(0, 1)  # publisher restarted: new reference, nothing counted
+    gaps.see(0, 2)
+    assert gaps.missing == 5
+    gaps.set_single(1, False)  # two publishers interleave on topic 1: not counted
+    for seq in (1, 1, 2, 9, 3, 10):
+        gaps.see(1, seq)
+    assert gaps.missing == 5 and gaps.per_key[1] == 0
+    gaps.set_single(1, True)
+    gaps.see(1, 20)
+    gaps.see(1, 23)
+    assert gaps.missing == 7 and gaps.per_key[1] == 2
