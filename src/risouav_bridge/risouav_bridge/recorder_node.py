@@ -172,6 +172,7 @@ class McapRecorder(Node):
         self.received = 0
         self.dropped = 0
         self.peak_queued = 0  # deepest the writer's queue got: how far writing lagged
+        self.drained = 0  # taken from the readers at stop: how far taking lagged
         self.write_error = None
         self._thread = threading.Thread(target=self._write_loop, name='mcap_writer',
                                         daemon=True)
@@ -310,7 +311,7 @@ class McapRecorder(Node):
         return {'received': self.received, 'written': self.writer.written,
                 'dropped': self.dropped + len(self._queue) * (self.write_error is not None),
                 'seq_gaps': self._gaps.missing, 'queued': len(self._queue),
-                'peak_queued': self.peak_queued,
+                'peak_queued': self.peak_queued, 'drained': self.drained,
                 'topics': self._next_key}
 
     def _report(self):
@@ -349,7 +350,7 @@ class McapRecorder(Node):
 
     def close(self):
         """Drain the readers, stop subscriptions and the writer, finalise the bag; stats."""
-        self.drain()
+        self.drained += self.drain()
         for sub in self._subs.values():
             self.destroy_subscription(sub)
         self._subs.clear()
@@ -402,8 +403,9 @@ def main(args=None):
         if node is not None:
             s = node.close()
             print(f"mcap_recorder: received {s['received']} written {s['written']} "
-                  f"dropped {s['dropped']} seq_gaps {s['seq_gaps']} topics {s['topics']} "
-                  f"-> {node.output}", flush=True)
+                  f"dropped {s['dropped']} seq_gaps {s['seq_gaps']} drained {s['drained']} "
+                  f"peak_queued {s['peak_queued']} topics {s['topics']} -> {node.output}",
+                  flush=True)
             if node.write_error is not None or s['dropped']:
                 code = code or 3
             node.destroy_node()
