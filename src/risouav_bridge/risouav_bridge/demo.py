@@ -1,14 +1,20 @@
-"""`risouav demo`: the main job on the embedded default scenario, as far as it is built."""
+"""`risouav demo`: the main job on the embedded default scenario (what `make demo` runs)."""
 
 import argparse
+import os
+
+
+def default_scenario():
+    """Return the path of the embedded default scenario, maps/dense_urban."""
+    root = os.environ.get('RISOUAV_ROOT') or os.getcwd()
+    return os.path.join(root, 'maps', 'dense_urban')
 
 
 def main(argv):
-    """Run the demo: today, validate the embedded default route and print it."""
-    parser = argparse.ArgumentParser(prog='risouav demo')
+    """Plan and fly the whole mission on maps/dense_urban; write the results to --out."""
+    parser = argparse.ArgumentParser(prog='risouav demo', description=main.__doc__)
     parser.add_argument('--out', default='out/demo', help='output directory')
-    parser.parse_args(argv)
-    from risouav_planner.route import make_route
-    route = make_route([[0, 0], [100, 0], [100, 100]], [8.0, 8.3], 'default')
-    print(f'route {route.route_id}: {len(route.route_points)} points, {route.duration:.1f} s')
-    return 0
+    parser.add_argument('--seed', type=int, default=0, help='random seed')
+    ns = parser.parse_args(argv)
+    from risouav_bridge import mission
+    return mission.main([default_scenario(), '--out', ns.out, '--seed', str(ns.seed)])
