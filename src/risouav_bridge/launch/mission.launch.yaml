@@ -15,6 +15,19 @@ launch:
 - arg: {name: speed_noise, default: "0.0"}
 - arg: {name: seed, default: "0"}
 - arg: {name: sim_args, default: ""}
+# Optional UDP fault proxy on the MAVLink link (vehicle -> proxy_port -> mavlink_port).
+- arg: {name: fault_proxy, default: "false"}
+- arg: {name: proxy_port, default: "14541"}
+- arg: {name: link_loss, default: "0.0"}
+- arg: {name: link_latency, default: "0.0"}
+- arg: {name: link_jitter, default: "0.0"}
+- arg: {name: proxy_args, default: ""}
+- arg: {name: record_args, default: ""}
+
+- executable:
+    name: fault_proxy
+    if: "$(var fault_proxy)"
+    cmd: "risouav_fault_proxy --listen 127.0.0.1:$(var proxy_port) --forward 127.0.0.1:$(var mavlink_port) --loss $(var link_loss) --latency $(var link_latency) --jitter $(var link_jitter) --seed $(var seed) $(var proxy_args)"
 
 - executable:
     name: risouav_sim
@@ -81,3 +94,4 @@ launch:
     name: mcap_recorder
     param:
     - {name: output, value: "$(var record)"}
+    ros_args: "$(var record_args)"

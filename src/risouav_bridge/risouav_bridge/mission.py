@@ -191,6 +191,12 @@ def run_mission(ns):
             'record': record, 'seed': str(ns.seed), 'late_factor': str(ns.late_factor),
             'ambulance_delay': str(ns.delay), 'stop_at': str(ns.stop_at),
             'stop_duration': str(ns.stop_duration), 'speed_noise': str(ns.speed_noise)}
+    if ns.link_loss is not None or ns.link_latency or ns.link_jitter:
+        proxy_port = free_udp_port()
+        args.update(fault_proxy='true', proxy_port=str(proxy_port),
+                    link_loss=str(ns.link_loss or 0.0), link_latency=str(ns.link_latency),
+                    link_jitter=str(ns.link_jitter),
+                    vehicle_connection=f'udpout:127.0.0.1:{proxy_port}')
     log = open(os.path.join(ns.out, 'launch.log'), 'w')
     log_lock = threading.Lock()
 
@@ -390,6 +396,12 @@ def main(argv):
                         help='relative std of the ambulance segment durations')
     parser.add_argument('--mavlink-port', type=int, default=0,
                         help='UDP port of the MAVLink link (default: a free one)')
+    parser.add_argument('--link-loss', type=float, default=None,
+                        help='run the MAVLink link through the fault proxy with this loss')
+    parser.add_argument('--link-latency', type=float, default=0.0,
+                        help='fault proxy: added latency, s')
+    parser.add_argument('--link-jitter', type=float, default=0.0,
+                        help='fault proxy: latency jitter, +- s')
     parser.add_argument('--external-vehicle', action='store_true',
                         help='do not start risouav_sim: fly a vehicle started elsewhere')
     parser.add_argument('--timeout', type=float, default=600.0, help='mission timeout, s')
