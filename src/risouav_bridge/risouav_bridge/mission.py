@@ -191,6 +191,8 @@ def run_mission(ns):
             'record': record, 'seed': str(ns.seed), 'late_factor': str(ns.late_factor),
             'ambulance_delay': str(ns.delay), 'stop_at': str(ns.stop_at),
             'stop_duration': str(ns.stop_duration), 'speed_noise': str(ns.speed_noise)}
+    if ns.connection:
+        args['bridge_connection'] = ns.connection
     if ns.link_loss is not None or ns.link_latency or ns.link_jitter:
         proxy_port = free_udp_port()
         args.update(fault_proxy='true', proxy_port=str(proxy_port),
@@ -402,6 +404,9 @@ def main(argv):
                         help='fault proxy: added latency, s')
     parser.add_argument('--link-jitter', type=float, default=0.0,
                         help='fault proxy: latency jitter, +- s')
+    parser.add_argument('--connection', default='',
+                        help='MAVLink URL of the bridge (default udpin:127.0.0.1:PORT); e.g. '
+                             'udpin:0.0.0.0:14540 for a vehicle on another host')
     parser.add_argument('--external-vehicle', action='store_true',
                         help='do not start risouav_sim: fly a vehicle started elsewhere')
     parser.add_argument('--timeout', type=float, default=600.0, help='mission timeout, s')
