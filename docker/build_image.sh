@@ -28,7 +28,9 @@ fi
 STEP="buildah bud"
 ca_args=()
 # Behind a TLS-intercepting proxy, hand the host's CA bundle to pip inside the build.
-cert="${PIP_CERT:-}"
+# (the host's own trust store is what its pip trusts: pip.conf / PIP_CERT / the system bundle)
+cert="${PIP_CERT:-$(python3 -m pip config get global.cert 2>/dev/null || true)}"
+cert="${cert:-${SSL_CERT_FILE:-/etc/ssl/certs/ca-certificates.crt}}"
 if [ -n "$cert" ] && [ -f "$cert" ]; then
     ca_args=(-v "$cert:/run/host-ca.crt:ro" --build-arg PIP_CERT=/run/host-ca.crt)
 fi
