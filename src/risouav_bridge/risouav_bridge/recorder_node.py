@@ -84,7 +84,8 @@ class SequenceGaps:
 
     DDS numbers each writer's samples 1, 2, 3, ...; on a topic with exactly one publisher a
     jump from n to n + k (k > 1) means k - 1 messages never reached the recorder (lost in DDS
-    before the callback, e.g. reader history overflow). Topics with several publishers
+    before the callback, e.g. reader history overflow); messages lost after the last one that
+    arrived cannot be seen this way. Topics with several publishers
     interleave their numbers, so they are not counted (`set_single(key, False)`); a number
     that goes back (publisher restarted) only resets the count's reference.
     """
@@ -319,12 +320,13 @@ class McapRecorder(Node):
         level = 'ok' if not (s['dropped'] or s['seq_gaps'] or self.write_error) else 'warn'
         self._diag.report(level, f'recording to {self.output}', file=self.output, **s)
 
-    def drain(self, timeout=5.0):
+    def drain(self, timeout=2.0):
         """
         Take what the DDS readers already hold before closing; returns the messages taken.
 
         Messages acknowledged by DDS but not yet delivered to a callback are in the readers'
-        histories: stopping without taking them would lose them.
+        histories: stopping without taking them would lose them. Bounded by `timeout` (publishers
+        still running), well inside launch's 5 s between SIGINT and SIGTERM.
         """
         deadline = time.monotonic() + timeout
         taken = 0
