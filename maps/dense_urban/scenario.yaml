@@ -54,6 +54,16 @@ planner:
   samples_per_slot: 20             # B_eps: the paper leaves it out (our choice)
   seed: 7                          # one numpy Generator per run
   max_draws: 5000                  # random draws per route point before giving up (ours)
+  # LoS robustness (ours, not the paper's; 0 = the paper's planner): LoS must also hold
+  # from +-los_margin m along each axis around every pose (a tracking error that size keeps
+  # both links), and Stage 1 edges keep LoS at the slot instants between route points.
+  # 3.0 raises the flown LoS fraction (bench/closed_loop.py) but with B = 20 and the
+  # Stage 1 retry's smaller radius it leaves unreachable Stage 2 steps: off until fixed.
+  los_margin: 0.0
+  # Stage 2 smoothness: weight (eq. (19) m^2 per m^2) of each step's departure from the
+  # tube's corner-rounded centre line; makes the slot chain flyable under (14).
+  # 1000 measured in closed loop; with it run_stage2 still leaves unreachable steps: off.
+  smoothness: 0.0
 
 channel:
   p_bs_dbm: 30.0                   # P_BS (paper)

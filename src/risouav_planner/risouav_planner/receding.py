@@ -5,13 +5,37 @@ It follows the ambulance's reported progress (route time on the schedule), not t
 late ambulance advances route time slowly and the plan slows with it, a stopped one holds it.
 Before the ambulance leaves R[0] the setpoint is the tube's start pose (where the UAV takes off
 to); after R[K] it is the last slot's position. No rclpy.
+
+Departures from a slot-by-slot "aim at the next slot" loop, and why (measured in closed loop
+with the simulated vehicle, bench/closed_loop.py): aiming at the next slot with the velocity
+that gets there from where the UAV is makes the setpoint jump every slot, the vehicle (eq. (1)
+with the limits of (14): it turns to move) lags by 10-40 m and loses LoS for 5-30 % of the
+flight. Instead:
+- The plan is a chain of committed slot positions. Each new slot is committed by solving the
+  horizon (solve_horizon, the exact DP with the smoothness term) from the previously committed
+  slot, so the plan is continuous; it is re-anchored at the UAV's position only when the UAV is
+  more than REPLAN_DISTANCE off it.
+- The setpoint is the plan at a reference route time tau that follows the ambulance's route
+  time with a rate rho whose changes are bounded so that the reference stays within
+  ACCEL_FRACTION of the acceleration limits (14) (a stopping ambulance makes the UAV brake
+  along the planned path instead of overshooting it), with the velocity feed-forward taken
+  from the plan around tau (central difference over +-FF_WINDOW s) times rho.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from risouav_planner.stage2 import prepare_slots, solve_horizon
+from risouav_planner.stage2 import prepare_slots, reference_line, slot_grid, solve_horizon
+
+PERIOD = 0.1            # s, update period assumed when update() gets no `now` (the node's 10 Hz)
+LOOKAHEAD = 1.0         # s of route time committed ahead of tau
+FF_WINDOW = 0.4         # s, half-width of the velocity feed-forward's central difference
+LEAD = 0.05             # s, the setpoint is held for one period: aim half a period ahead
+RATE_GAIN = 0.5         # 1/s, how fast tau closes a gap to the ambulance's route time
+RHO_MAX = 1.25          # fastest progress along the plan, in route seconds per second
+ACCEL_FRACTION = 0.8    # share of (14) the reference may use
+REPLAN_DISTANCE = 12.0  # m off the plan before it is re-anchored at the UAV
 
 
 @dataclass
@@ -29,81 +53,170 @@ class Command:
 
 
 class RecedingHorizon:
-    """Holds the tube in force and re-solves Stage 2 when the ambulance enters a new slot."""
+    """Holds the tube in force, commits Stage 2 slots ahead and follows them smoothly."""
 
-    def __init__(self, scenario, tube, route, rng, horizon_slots=None):
+    def __init__(self, scenario, tube, route, rng, horizon_slots=None, period=PERIOD):
         self.scenario = scenario
         self.tube = tube
         self.route = route
         self.rng = rng
         self.horizon_slots = horizon_slots
+        self.period = float(period)
         self.horizon = None
         self.solves = 0
         self.solve_times = []
-        self._first_slot = None
+        self.replans = 0
+        self.tau = None          # reference route time
+        self.rho = 0.0           # d tau / dt
+        self._now = None
         self._last = None
+        self._yaw = float(tube.yaws[0])
+        k, eps, tt, _ = slot_grid(tube, scenario.planner.slots_per_segment)
+        self._grid = (k, eps, tt)
+        # committed plan: times, positions, serving station per point (point 0: the start)
+        self._t = [float(tube.times[0])]
+        self._p = [np.array(tube.centres[0], float)]
+        self._bs = [tube.bs_ids[0]]
+        self._next_slot = 0
         # Sample every slot of the tube once, ahead of the flight: the per-slot solve then only
         # runs the DP, and the extra samples keep consecutive slots reachable.
         self.prepare_s = prepare_slots(scenario, tube, route, rng)
 
     def _start_command(self):
-        return Command(np.array(self.tube.centres[0], float), np.zeros(3),
-                       float(self.tube.yaws[0]), 0, 0, 0.0, self.tube.bs_ids[0], 0.0)
-
-    def update(self, uav_position, uav_yaw, route_time, rate, started=True):
         """
-        Return the Command for the current state, re-solving the horizon when needed.
+        Hold the start pose, turned towards the plan's first motion.
+
+        The vehicle turns to move (eq. (1)): turning while the ambulance waits saves seconds
+        of lag at the start.
+        """
+        _, rd, _ = reference_line(self.tube, [self.tube.times[0]], self.scenario.limits)
+        yaw = float(self.tube.yaws[0])
+        if np.hypot(rd[0, 0], rd[0, 1]) > 0.5:
+            yaw = float(np.arctan2(rd[0, 1], rd[0, 0]))
+        self._yaw = yaw
+        return Command(np.array(self.tube.centres[0], float), np.zeros(3), yaw, 0, 0, 0.0,
+                       self.tube.bs_ids[0], 0.0)
+
+    # ------------------------------------------------------------------ the plan
+
+    def _commit(self, position, time):
+        """Solve the horizon from (position, time) and commit its first slot."""
+        hz = solve_horizon(self.scenario, self.tube, self.route, position, time, self.rng,
+                           self.horizon_slots)
+        self.solves += 1
+        self.solve_times.append(hz.runtime_s)
+        if hz.done:
+            return False
+        self.horizon = hz
+        self._t.append(float(hz.t[0]))
+        self._p.append(np.array(hz.positions[0], float))
+        self._bs.append(hz.bs_ids[0])
+        self._next_slot = int(hz.slot_index[0]) + 1
+        return True
+
+    def _extend(self, until):
+        """Commit slots until the plan reaches route time `until` (or the route's end)."""
+        tt = self._grid[2]
+        while self._t[-1] < until and self._next_slot < len(tt):
+            if not self._commit(self._p[-1], self._t[-1]):
+                break
+
+    def _reanchor(self, uav_position, tau):
+        """Drop the plan ahead of tau and restart it from the UAV's position at tau."""
+        keep = [i for i, t in enumerate(self._t) if t < tau]
+        self._t = [self._t[i] for i in keep] + [tau]
+        self._p = [self._p[i] for i in keep] + [np.array(uav_position, float)]
+        self._bs = [self._bs[i] for i in keep] + [self._bs[keep[-1]] if keep else '']
+        tt = self._grid[2]
+        self._next_slot = int(np.searchsorted(tt, tau, side='right'))
+        self.replans += 1
+
+    def _at(self, t):
+        """Interpolate the plan (piecewise linear between committed slots) at route times t."""
+        ts = np.asarray(self._t)
+        ps = np.asarray(self._p)
+        t = np.clip(np.atleast_1d(t), ts[0], ts[-1])
+        return np.column_stack([np.interp(t, ts, ps[:, i]) for i in range(3)])
+
+    # ------------------------------------------------------------------ the reference time
+
+    def _advance(self, route_time, rate, dt):
+        """Move tau towards the ambulance's route time within the acceleration budget."""
+        lim = self.scenario.limits
+        duration = float(self.tube.times[-1])
+        _, rd, rdd = reference_line(self.tube, [self.tau], lim)
+        sp_h, sp_v = float(np.hypot(rd[0, 0], rd[0, 1])), abs(float(rd[0, 2]))
+        ac_h, ac_v = float(np.hypot(rdd[0, 0], rdd[0, 1])), abs(float(rdd[0, 2]))
+        rho_max = min(RHO_MAX, 0.95 * lim.v_max / max(sp_h, 1e-6),
+                      0.95 * lim.u_max / max(sp_v, 1e-6))
+        gap = route_time - self.tau
+        budget_h = max(0.2 * lim.v_dot_max,
+                       ACCEL_FRACTION * lim.v_dot_max - ac_h * self.rho ** 2)
+        budget_v = max(0.2 * lim.u_dot_max,
+                       ACCEL_FRACTION * lim.u_dot_max - ac_v * self.rho ** 2)
+        slew = min(budget_h / max(sp_h, 0.5), budget_v / max(sp_v, 0.5))
+        # close the gap no faster than tau can still stop on it (sqrt profile)
+        closing = np.sign(gap) * min(RATE_GAIN * abs(gap), np.sqrt(2.0 * slew * abs(gap)))
+        want = float(np.clip(float(np.clip(rate, 0.0, 2.0)) + closing, 0.0, rho_max))
+        self.rho += float(np.clip(want - self.rho, -slew * dt, slew * dt))
+        self.rho = max(self.rho, 0.0)
+        self.tau = min(self.tau + self.rho * dt, duration)
+        if self.tau >= duration:
+            self.rho = 0.0
+
+    # ------------------------------------------------------------------ the loop
+
+    def update(self, uav_position, uav_yaw, route_time, rate, started=True, now=None):
+        """
+        Return the Command for the current state, committing slots ahead as needed.
 
         route_time: the ambulance's progress (s on the schedule); rate: d(route time)/dt as
-        observed (1 on schedule, < 1 late, 0 stopped); started: whether it has left R[0].
+        observed (1 on schedule, < 1 late, 0 stopped); started: whether it has left R[0];
+        now: the caller's clock in seconds (default: calls are PERIOD apart).
         """
         if not started:
             self._last = self._start_command()
+            self._now = now
             return self._last
         uav_position = np.asarray(uav_position, float)
-        if self._needs_solve(route_time):
-            self.horizon = solve_horizon(self.scenario, self.tube, self.route, uav_position,
-                                         route_time, self.rng, self.horizon_slots,
-                                         uav_yaw=uav_yaw)
-            self.solves += 1
-            self.solve_times.append(self.horizon.runtime_s)
-            self._first_slot = (int(self.horizon.slot_index[0]) if not self.horizon.done
-                                else None)
-        h = self.horizon
-        if h is None or h.done:
-            if self._last is None:
-                self._last = self._start_command()
-            self._last = Command(self._last.position, np.zeros(3), self._last.yaw,
-                                 self._last.segment, self._last.slot, route_time,
-                                 self._last.bs_id, 0.0)
-            return self._last
-        # Aim at the horizon's first slot; feed forward the velocity that gets there on time,
-        # scaled by the ambulance's actual progress rate.
-        dt_route = max(float(h.t[0]) - route_time, 1e-3)
-        velocity = (h.positions[0] - uav_position) / dt_route * float(np.clip(rate, 0.0, 2.0))
+        if now is None or self._now is None:
+            dt = self.period
+        else:
+            dt = float(np.clip(now - self._now, 0.0, 1.0))
+        self._now = now
+        if self.tau is None:
+            self.tau = float(np.clip(route_time, self.tube.times[0], self.tube.times[-1]))
+            self.rho = 0.0
+        else:
+            self._advance(float(route_time), float(rate), dt)
+        self._extend(self.tau + LOOKAHEAD)
+        here = self._at(self.tau)[0]
+        if np.linalg.norm(here - uav_position) > REPLAN_DISTANCE:
+            self._reanchor(uav_position, self.tau)
+            self._extend(self.tau + LOOKAHEAD)
+        target = self._at(self.tau + self.rho * LEAD)[0]
+        ends = self._at([self.tau - FF_WINDOW, self.tau + FF_WINDOW])
+        span = min(self.tau + FF_WINDOW, self._t[-1]) - max(self.tau - FF_WINDOW, self._t[0])
+        velocity = (ends[1] - ends[0]) / max(span, 1e-3) * self.rho
         lim = self.scenario.limits
         vh = np.hypot(velocity[0], velocity[1])
         if vh > lim.v_max:
             velocity[:2] *= lim.v_max / vh
         velocity[2] = np.clip(velocity[2], -lim.u_max, lim.u_max)
-        eta = dt_route / rate if rate > 1e-3 else float('inf')
-        self._last = Command(np.array(h.positions[0]), velocity, float(h.yaws[0]),
-                             int(h.k[0]), int(h.eps[0]), float(h.t[0]), h.bs_ids[0], eta)
+        if vh > 0.5:
+            self._yaw = float(np.arctan2(velocity[1], velocity[0]))
+        k, eps, tt = self._grid
+        g = int(min(np.searchsorted(tt, self.tau - 1e-9), len(tt) - 1))
+        i = int(min(np.searchsorted(self._t, self.tau - 1e-9), len(self._t) - 1))
+        eta = (float(tt[g]) - route_time) / rate if rate > 1e-3 else float('inf')
+        self._last = Command(target, velocity, self._yaw, int(k[g]), int(eps[g]),
+                             float(tt[g]), self._bs[i], max(eta, 0.0))
         return self._last
 
-    def _needs_solve(self, route_time):
-        if self.horizon is None:
-            return True
-        if self.horizon.done:
-            return False
-        # the first slot must stay at least half a slot ahead (solve_horizon's rule)
-        t0 = float(self.horizon.t[0])
-        dur = self._slot_duration(int(self.horizon.k[0]))
-        return t0 - route_time < 0.5 * dur
-
-    def _slot_duration(self, k):
-        e = self.scenario.planner.slots_per_segment
-        return float(self.tube.times[k] - self.tube.times[k - 1]) / e
+    @property
+    def plan(self):
+        """Return the committed plan: route times (N,), positions (N, 3) (point 0 the start)."""
+        return np.asarray(self._t), np.asarray(self._p)
 
 
 class ProgressRate:

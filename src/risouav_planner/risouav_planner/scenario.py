@@ -56,7 +56,15 @@ class UavLimits:
 
 @dataclass(frozen=True)
 class PlannerSettings:
-    """Stage 1 (Q_k, r, offset, max_draws) and Stage 2 (E, B) settings and the run's seed."""
+    """
+    Stage 1 (Q_k, r, offset, max_draws) and Stage 2 (E, B) settings and the run's seed.
+
+    Robustness settings (ours, not the paper's; 0 gives the paper's planner): los_margin (m),
+    LoS (4)/(11) must also hold from the six axis offsets of +-los_margin around a pose, so
+    that a tracking error of that size keeps both links; smoothness (dimensionless), weight of
+    the Stage 2 pairwise term on how far each step departs from the tube's smoothed centre
+    line, in units of eq. (19) (m^2) per m^2 of departure.
+    """
 
     samples_per_point: int
     sphere_radius: float
@@ -65,6 +73,8 @@ class PlannerSettings:
     samples_per_slot: int
     seed: int
     max_draws: int
+    los_margin: float = 0.0
+    smoothness: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -136,7 +146,7 @@ _SCHEMA = {
                'z_max': _REQ, 'clearance': _REQ},
     'planner': {'samples_per_point': _REQ, 'sphere_radius': _REQ, 'max_offset': _REQ,
                 'slots_per_segment': _REQ, 'samples_per_slot': _REQ, 'seed': _REQ,
-                'max_draws': _REQ},
+                'max_draws': _REQ, 'los_margin': _OPT, 'smoothness': _OPT},
     'channel': {'p_bs_dbm': _REQ, 'noise_dbm': _REQ, 'rho_db': _REQ, 'gamma': _REQ,
                 'wavelength': _REQ, 'element_spacing': _REQ, 'num_elements': _REQ,
                 'snr_min_db': _REQ, 'heading_model': _OPT},
@@ -277,7 +287,9 @@ def load_scenario(path):
         max_offset=rd.number(q, 'max_offset', p, nonneg=True),
         slots_per_segment=rd.integer(q, 'slots_per_segment', p),
         samples_per_slot=rd.integer(q, 'samples_per_slot', p),
-        seed=int(seed), max_draws=rd.integer(q, 'max_draws', p))
+        seed=int(seed), max_draws=rd.integer(q, 'max_draws', p),
+        los_margin=rd.number(q, 'los_margin', p, nonneg=True) if 'los_margin' in q else 0.0,
+        smoothness=rd.number(q, 'smoothness', p, nonneg=True) if 'smoothness' in q else 0.0)
 
     # --- route (make_route checks counts, finiteness and T[k] > 0)
     r = doc['route']

@@ -27,6 +27,7 @@ from risouav_planner.errors import RisouavError
 
 TWO_PI = 2.0 * np.pi
 CHUNK_ELEMENTS = 1 << 15      # (i-block, H, J) tensor size of the DP kernel
+EDGE_LOS_MARGIN = 0.0         # LoS margin (m) at the interior instants of a Stage 1 edge
 
 
 @dataclass
@@ -483,13 +484,19 @@ class PoseCheck:
         return self.reason == 0
 
 
-def check_poses(scenario, positions, mt):
+def check_poses(scenario, positions, mt, margin=None):
     """
     Check LoS (4)/(11), SNR >= SNR_min and clearance of N UAV positions for MT positions mt.
 
     Each pose is served by the base station with the best SNR among those with LoS on both the
     BS-RIS and the RIS-MT link (multi-BS extension: the paper has one station). Checks run
     cheapest first and each pose records the first one it fails. mt: (3,) or (N, 3).
+
+    Departure from the paper: with scenario.planner.los_margin = d > 0 a link only counts as
+    LoS when it also holds from the six points p +- d along each axis (the serving station
+    must see all seven). The paper checks the exact point; a vehicle that tracks it with an
+    error of a few metres then loses LoS near building edges (measured in closed loop with the
+    simulated vehicle: bench/closed_loop.py). margin overrides the scenario's los_margin.
     """
     from risouav_planner import channel
     p = np.asarray(positions, float).reshape(-1, 3)
@@ -510,9 +517,26 @@ def check_poses(scenario, positions, mt):
     ok = np.ones(n, dtype=bool)
     ok[idx] = ~np.asarray(world.inside(p[idx]), bool)
     fail(ok, 3)
+    if margin is None:
+        margin = float(getattr(scenario.planner, 'los_margin', 0.0))
+    offsets = [np.zeros(3)]
+    if margin > 0:
+        offsets += list(np.vstack([np.eye(3), -np.eye(3)]) * margin)
+
+    def clear(a_of, b_of, sel):
+        """Check LoS of the segments a_of(q) -> b_of(q) for every offset pose q of p[sel]."""
+        ok = np.ones(sel.size, dtype=bool)
+        for off in offsets:
+            live = np.flatnonzero(ok)
+            if not live.size:
+                break
+            q = p[sel[live]] + off
+            ok[live] = world.segments_clear(a_of(q, sel[live]), b_of(q, sel[live]))
+        return ok
+
     los_mt = np.zeros(n, dtype=bool)
     idx = np.flatnonzero(todo)
-    los_mt[idx] = world.segments_clear(p[idx], mt[idx])
+    los_mt[idx] = clear(lambda q, i: q, lambda q, i: mt[i], idx)
     fail(los_mt, 4)
     nb = len(scenario.base_stations)
     snr_all = np.zeros((nb, n))
@@ -521,8 +545,8 @@ def check_poses(scenario, positions, mt):
     pmax = max(b.tx_power_dbm for b in scenario.base_stations)
     for b, bs in enumerate(scenario.base_stations):
         if idx.size:
-            los_all[b, idx] = world.segments_clear(
-                np.broadcast_to(bs.position, (idx.size, 3)), p[idx])
+            los_all[b, idx] = clear(lambda q, i: np.broadcast_to(bs.position, q.shape),
+                                    lambda q, i: q, idx)
             sub = idx[los_all[b, idx]]
             if sub.size:
                 snr_all[b, sub] = channel.snr_coherent(p[sub], mt[sub], bs.position,
@@ -646,22 +670,58 @@ def _sample_point(scenario, rng, k, mt, q_target, radius, max_draws, accepted_sp
                         bs_ids, np.array(snr_all), np.array(accepted, dtype=int))
 
 
-def _collision_masks(scenario, problem, model):
-    """Table I 'valid direct path': swept-sphere (clearance) test of pairs within speed (1)."""
+def _collision_masks(scenario, problem, model, route=None, los_points=0):
+    """
+    Table I 'valid direct path': swept-sphere (clearance) test of pairs within speed (1).
+
+    Departure from the paper (los_points > 0): a pair is also only valid when, at each of
+    los_points evenly spaced interior instants of its straight flight (the Stage 2 slot
+    instants, E - 1 of them), the pose on the chord or one of the six at +- r/2 along the axes
+    around it passes check_poses against the ambulance at the same instant on the route's
+    schedule. The paper checks LoS at the route points only, so that its tube can run
+    between them through places without LoS, where Stage 2 then finds no valid slot position
+    and a flown vehicle loses the link. Returns (masks, los_masks): the combined validity and,
+    for the diagnosis, the pairs that were clear of buildings but lost LoS on the way.
+    """
     inputs = step_inputs(problem, model)
-    masks = []
+    masks, los_masks = [], []
+    times = np.concatenate([[0.0], np.cumsum(problem.segment_times)])
+    if route is not None:
+        times = np.asarray(route.times, float)
     for k, u in enumerate(inputs):
         pa, _ = problem.layer(k)
         pb, _ = problem.layer(k + 1)
         ok = np.asarray(model.speed_ok(u), bool)
+        lost = np.zeros_like(ok)
         ia, ib = np.nonzero(ok)
         if ia.size:
             ok[ia, ib] = scenario.world.sweeps_clear(pa[ia], pb[ib], scenario.limits.clearance)
+        ia, ib = np.nonzero(ok)
+        if ia.size and los_points > 0 and route is not None:
+            f = np.arange(1, los_points + 1) / (los_points + 1)
+            pts = pa[ia][:, None, :] + f[None, :, None] * (pb[ib] - pa[ia])[:, None, :]
+            mt = scenario.mt_position(times[k] + f * (times[k + 1] - times[k]))
+            mt = np.broadcast_to(mt[None], pts.shape).reshape(-1, 3)
+            pts = pts.reshape(-1, 3)
+            # some pose of each slot's sphere around the chord must pass: the chord point or
+            # one of the six at +- r/2 along the axes (Stage 2 samples the whole sphere)
+            seen = np.zeros(len(pts), dtype=bool)
+            spread = 0.5 * scenario.planner.sphere_radius
+            for off in [np.zeros(3)] + list(np.vstack([np.eye(3), -np.eye(3)]) * spread):
+                todo = np.flatnonzero(~seen)
+                if not todo.size:
+                    break
+                seen[todo] = check_poses(scenario, pts[todo] + off, mt[todo],
+                                         margin=EDGE_LOS_MARGIN).valid
+            good = seen.reshape(len(ia), los_points).all(axis=1)
+            ok[ia, ib] = good
+            lost[ia[~good], ib[~good]] = True
         masks.append(ok)
-    return masks
+        los_masks.append(lost)
+    return masks, los_masks
 
 
-def _explain(scenario, problem, model, sol, cands):
+def _explain(scenario, problem, model, sol, cands, lost=None):
     """Say which segment, and which limit, leaves no valid chain."""
     k = sol.dead_step
     route = scenario.route
@@ -691,6 +751,11 @@ def _explain(scenario, problem, model, sol, cands):
                 f'{vh[m]:.1f} m/s horizontally (V_max = {lim.v_max:g}), {vz[m]:.1f} m/s '
                 f'vertically (U_max = {lim.u_max:g}) and {wz[m]:.2f} rad/s of yaw rate '
                 f'(W_max = {lim.w_max:.2f})')
+    if lost is not None and coll is not None and not (coll & speed).any() and \
+            np.asarray(lost[k - 1], bool)[reach_i].any():
+        return (f'{where}: the {int(speed.sum())} candidate pairs within the speed limits all '
+                f'collide with a building or lose LoS/SNR (11) between the route points '
+                f'(los_margin {scenario.planner.los_margin:g} m)')
     if coll is not None and not (coll & speed).any():
         return (f'{where}: the {int(speed.sum())} candidate pairs within the speed limits all '
                 f'collide with a building (clearance {lim.clearance:g} m)')
@@ -705,7 +770,7 @@ def _explain(scenario, problem, model, sol, cands):
 
 
 def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries=0,
-              overlap='all', grow=2.0, shrink=0.75):
+              overlap='all', grow=2.0, shrink=0.75, edge_los_points=None):
     """
     Stage 1, Table I: the energy-efficient, LoS-secured tube path.
 
@@ -717,7 +782,10 @@ def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries
     within the same route point, 'none'). Rows 6-12: the exact DP (solve_chains) instead of the
     paper's enumeration, same optimum. On failure, with retries=N, retry up to N times with
     grow x the samples and draws and shrink x the radius; then raise RisouavError naming the
-    route point or segment and the constraint that leaves no valid chain.
+    route point or segment and the constraint that leaves no valid chain. edge_los_points:
+    LoS instants checked inside each edge (see _collision_masks; default E - 1 when the
+    scenario sets planner.los_margin > 0, the LoS-robust planner, else 0 as in the paper). The
+    DP stays exact: these checks only remove edges, as the collision test does.
     """
     from dataclasses import replace
     from risouav_planner import energy
@@ -732,6 +800,9 @@ def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries
     start_pos = np.asarray(start[0], float).reshape(3)
     start_yaw = float(start[1])
     say = progress or (lambda msg: None)
+    if edge_los_points is None:
+        edge_los_points = (scenario.planner.slots_per_segment - 1
+                           if scenario.planner.los_margin > 0 else 0)
     model = energy_model(scenario)
     k_steps = len(route.segment_times)
     q, draws, radius = (scenario.planner.samples_per_point, scenario.planner.max_draws,
@@ -760,12 +831,13 @@ def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries
             problem = ChainProblem(
                 start_pos, start_yaw, [c.positions[c.accepted] for c in cands],
                 [c.yaws[c.accepted] for c in cands], np.asarray(route.segment_times, float))
-            problem.edge_ok = _collision_masks(scenario, problem, model)
+            problem.edge_ok, lost = _collision_masks(scenario, problem, model, route,
+                                                     edge_los_points)
             say('stage 1: dynamic programme over candidate pairs')
             sol = solve_chains(problem, model)
             if sol.feasible:
                 break
-            message = _explain(scenario, problem, model, sol, cands)
+            message = _explain(scenario, problem, model, sol, cands, lost)
         if attempt < retries:
             say(f'stage 1: no valid chain ({message}); retrying')
             q, draws, radius = int(math.ceil(q * grow)), int(math.ceil(draws * grow)), \

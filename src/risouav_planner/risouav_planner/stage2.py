@@ -21,6 +21,15 @@ Departures from the paper, and why:
   (route time on the schedule): a late or early ambulance shifts the slots instead of breaking
   the plan. The slot grid stays on the schedule, so sampled slots are cached and reused.
 - Heading from consecutive positions, as in the paper (Sec. III-B, Stage 2).
+- Flyability (ours): the tube's centre line has a velocity jump at every sphere S[k] (up to
+  ~12 m/s on dense_urban), and independent random samples one slot apart make slot-to-slot
+  accelerations of 100+ m/s^2, which a vehicle with the limits of (14) cannot track (it lags by
+  metres and loses LoS near building edges). reference_line rounds the centre line's corners
+  with acceleration-limited blends (REF_ACCEL_FRACTION of v_dot_max / u_dot_max), the shared
+  sample offsets trace parallel copies of that smooth line, and with planner.smoothness > 0 the
+  DP adds the exact pairwise term smoothness * |(p_s - p_{s-1}) - (ref_s - ref_{s-1})|^2 to
+  (19), so that the chosen chain follows the smooth line with a slowly changing offset. The
+  optimum stays exact over the samples (the term couples only consecutive slots).
 """
 
 from dataclasses import dataclass
@@ -38,6 +47,7 @@ THIN_BATCHES = 2
 ESCALATIONS = 20
 ESCALATE_SLOTS = 8
 ESCALATE_FACTOR = 4
+REF_ACCEL_FRACTION = 0.7      # reference_line's corner blends use this share of (14)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -62,7 +72,24 @@ def required_time(p_prev, p_next, v_max, u_max):
     return np.maximum(np.hypot(d[..., 0], d[..., 1]) / v_max, np.abs(d[..., 2]) / u_max)
 
 
-def horizon_dp(start, positions, costs, dts, v_max, u_max):
+def step_cost(p_prev, p_next, ref_step, smoothness):
+    """Pairwise term smoothness |(p_next - p_prev) - ref_step|^2: (A, 3), (B, 3) -> (A, B)."""
+    d = p_next[None, :, :] - p_prev[:, None, :] - np.asarray(ref_step, float)
+    return smoothness * np.einsum('abk,abk->ab', d, d)
+
+
+def _pair_cost(p_prev, p_next, dt, v_max, u_max, ref_step, smoothness):
+    """Reachability (inf where not) plus the smoothness term: (A, B) float."""
+    ok = reachable(p_prev, p_next, dt, v_max, u_max)
+    if smoothness > 0 and ref_step is not None:
+        c = step_cost(p_prev, p_next, ref_step, smoothness)
+    else:
+        c = np.zeros(ok.shape)
+    c[~ok] = np.inf
+    return c
+
+
+def horizon_dp(start, positions, costs, dts, v_max, u_max, ref_steps=None, smoothness=0.0):
     """
     Exact minimum of sum (19) over one position per slot, consecutive positions reachable.
 
@@ -72,6 +99,9 @@ def horizon_dp(start, positions, costs, dts, v_max, u_max):
     reachability only links consecutive slots. When no reachable chain continues past slot s
     (or a slot has no samples) the chain is continued from the best prefix by the candidate
     that is quickest to reach, flagged as not reachable, and the DP restarts from there.
+    With smoothness > 0 and ref_steps[s] (3,) (the reference step into slot s), the pairwise
+    term step_cost is added to each reachable transition; still exact (it couples only
+    consecutive slots).
     Returns (indices (H,) with -1 for an empty slot, reached (H,) bool).
     """
     h = len(positions)
@@ -88,8 +118,9 @@ def horizon_dp(start, positions, costs, dts, v_max, u_max):
             pos = positions[s]
             if len(pos) == 0:
                 break
-            ok = reachable(prev_pos, pos, dts[s], v_max, u_max)
-            tot = np.where(ok, best[:, None], np.inf)
+            pair = _pair_cost(prev_pos, pos, dts[s], v_max, u_max,
+                              None if ref_steps is None else ref_steps[s], smoothness)
+            tot = best[:, None] + pair
             arg = np.argmin(tot, axis=0)
             new = tot[arg, np.arange(len(pos))]
             if not np.isfinite(new).any():
@@ -117,8 +148,9 @@ def horizon_dp(start, positions, costs, dts, v_max, u_max):
     return idx, reached
 
 
-def brute_force_horizon(start, positions, costs, dts, v_max, u_max):
-    """Every combination of one sample per slot; (min sum of (19), indices) among reachable."""
+def brute_force_horizon(start, positions, costs, dts, v_max, u_max, ref_steps=None,
+                        smoothness=0.0):
+    """Every combination of one sample per slot; (min sum of (19) + step terms, indices)."""
     import itertools
     best, best_idx = math.inf, None
     for combo in itertools.product(*[range(len(p)) for p in positions]):
@@ -129,6 +161,8 @@ def brute_force_horizon(start, positions, costs, dts, v_max, u_max):
             if not reachable(prev[None], p[None], dts[s], v_max, u_max)[0, 0]:
                 break
             total += costs[s][j]
+            if smoothness > 0 and ref_steps is not None:
+                total += float(step_cost(prev[None], p[None], ref_steps[s], smoothness)[0, 0])
             prev = p
         else:
             if total < best:
@@ -254,6 +288,58 @@ def slot_grid(tube, slots_per_segment):
     return tube.slot_cache[key]
 
 
+def reference_line(tube, t, limits):
+    """
+    Round the corners of the tube's centre line: positions, velocities, accelerations.
+
+    The centre line runs straight between the sphere centres on the route's schedule, so its
+    velocity U[k] jumps at each S[k] (and to hover at the end). Each jump dU is replaced by a
+    linear velocity ramp of duration |dU| / a centred on the corner (a = REF_ACCEL_FRACTION x
+    v_dot_max horizontally, x u_dot_max vertically; capped at the shorter neighbouring segment,
+    where the blend is then steeper): the classic parabolic blend, which leaves the line
+    untouched outside the blends and cuts a corner by |dU|^2 / (8 a). Before the route's start
+    the line is extended backwards at U[1] (the start is handled by the receding loop, which
+    accelerates from hover). t: (N,) schedule times. Returns (r, r_dot, r_ddot), each (N, 3).
+    """
+    key = ('reference', limits.v_dot_max, limits.u_dot_max)
+    if key not in tube.slot_cache:
+        c = np.asarray(tube.centres, float)
+        tk = np.asarray(tube.times, float)
+        seg = np.diff(tk)
+        u = np.diff(c, axis=0) / seg[:, None]                        # U[k], (K, 3)
+        du = np.diff(np.vstack([u, np.zeros((1, 3))]), axis=0)      # jump at corners 1..K
+        span = np.minimum(seg, np.concatenate([seg[1:], [np.inf]]))
+        a_h = REF_ACCEL_FRACTION * limits.v_dot_max
+        a_v = REF_ACCEL_FRACTION * limits.u_dot_max
+        tau_h = np.minimum(np.hypot(du[:, 0], du[:, 1]) / a_h, span)
+        tau_v = np.minimum(np.abs(du[:, 2]) / a_v, span)
+        tube.slot_cache[key] = (c, tk, u, du, tau_h, tau_v)
+    c, tk, u, du, tau_h, tau_v = tube.slot_cache[key]
+    t = np.atleast_1d(np.asarray(t, float))
+    k = np.clip(np.searchsorted(tk, t, side='right') - 1, 0, len(u) - 1)
+    base = c[k] + u[k] * (t - tk[k])[:, None]
+    vel = u[k].copy()
+    after = t >= tk[-1]
+    base[after] = c[-1]
+    vel[after] = 0.0
+    acc = np.zeros_like(base)
+    for j in range(len(du)):
+        for axes, tau in (((0, 1), tau_h[j]), ((2,), tau_v[j])):
+            if tau <= 0:
+                continue
+            s = t - tk[j + 1]
+            x = np.clip(s + tau / 2, 0.0, tau)
+            inside = (s > -tau / 2) & (s < tau / 2)
+            # position: integral of (ramp - step); velocity: ramp - step; acceleration: 1/tau
+            g = np.where(inside, x * x / (2 * tau) - np.maximum(s, 0.0), 0.0)
+            h = np.where(inside, x / tau - (s >= 0), 0.0)
+            for ax in axes:
+                base[:, ax] += du[j, ax] * g
+                vel[:, ax] += du[j, ax] * h
+                acc[:, ax] += np.where(inside, du[j, ax] / tau, 0.0)
+    return base, vel, acc
+
+
 def _route_key(route):
     return (np.asarray(route.route_points).tobytes(), np.asarray(route.segment_times).tobytes())
 
@@ -264,9 +350,10 @@ def slot_candidates(scenario, tube, route, g, rng, samples_per_slot):
 
     Each sample is uniform in the slot's sphere, but a fraction SHARED_FRACTION of them uses
     offsets from the centre drawn once per tube and shared by all slots (common random
-    numbers): each such offset traces a parallel copy of the tube's centre line, which Stage 1
-    made flyable, so that the reachability constraint has flyable chains to choose from
-    (independent samples one slot apart are rarely within V_max dt of each other). Cached on
+    numbers): each such offset traces a parallel copy of the tube's smoothed centre line
+    (reference_line; those outside the slot's sphere are dropped), which Stage 1 made flyable,
+    so that the reachability constraint has flyable chains to choose from (independent samples
+    one slot apart are rarely within V_max dt of each other). Cached on
     the tube (per route and B), so that a receding horizon samples each slot once.
     """
     from risouav_planner.stage1 import check_poses
@@ -281,7 +368,12 @@ def slot_candidates(scenario, tube, route, g, rng, samples_per_slot):
                                             int(samples_per_slot * SHARED_FRACTION))
     shared = tube.slot_cache[okey]
     fresh = sample_ball(rng, c[g], tube.radius, samples_per_slot - len(shared))
-    pts = np.vstack([c[g][None], c[g] + shared, fresh])
+    if scenario.planner.smoothness > 0:
+        ref = reference_line(tube, t[g:g + 1], scenario.limits)[0][0]
+        pts = np.vstack([c[g][None], ref[None], ref + shared, fresh])
+        pts = pts[np.linalg.norm(pts - c[g], axis=1) <= tube.radius]
+    else:
+        pts = np.vstack([c[g][None], c[g] + shared, fresh])
     mt = _mt_at(scenario, route, t[g])
     chk = check_poses(scenario, pts, mt)
     ok = chk.valid
@@ -381,9 +473,7 @@ def prepare_slots(scenario, tube, route, rng, samples_per_slot=None):
     for g in range(len(tt)):
         tube.slot_cache[('slot', g, b, _route_key(route))] = cands[g + 1]
         if g > 0:
-            tube.slot_cache[('reach', g, b, _route_key(route))] = reachable(
-                cands[g].positions, cands[g + 1].positions, tt[g] - tt[g - 1], lim.v_max,
-                lim.u_max)
+            _grid_pair(scenario, tube, route, g, b, cands[g].positions, cands[g + 1].positions)
     return time.perf_counter() - t0
 
 
@@ -392,34 +482,48 @@ def _mt_at(scenario, route, t):
     return np.array([xy[0], xy[1], scenario.mt_height])
 
 
-def _grid_reach(scenario, tube, route, g, samples_per_slot, a, b):
-    """Return the (cached) reachability between kept samples of grid slots g-1 -> g."""
-    key = ('reach', g, samples_per_slot, _route_key(route))
+def _ref_step(scenario, tube, t_prev, t_next):
+    """Step of reference_line from schedule time t_prev to t_next (3,)."""
+    r = reference_line(tube, np.array([t_prev, t_next]), scenario.limits)[0]
+    return r[1] - r[0]
+
+
+def _grid_pair(scenario, tube, route, g, samples_per_slot, a, b):
+    """
+    Return the (cached) transition costs between kept samples of grid slots g-1 -> g.
+
+    inf where not reachable under V_max/U_max, else the smoothness term (0 without it);
+    float32 so that the whole route's matrices stay small.
+    """
+    key = ('pair', g, samples_per_slot, _route_key(route))
     hit = tube.slot_cache.get(key)
     if hit is None:
         _, _, t, _ = slot_grid(tube, scenario.planner.slots_per_segment)
-        hit = reachable(a, b, t[g] - t[g - 1], scenario.limits.v_max, scenario.limits.u_max)
+        hit = _pair_cost(a, b, t[g] - t[g - 1], scenario.limits.v_max, scenario.limits.u_max,
+                         _ref_step(scenario, tube, t[g - 1], t[g]),
+                         scenario.planner.smoothness).astype(np.float32)
         tube.slot_cache[key] = hit
     return hit
 
 
-def _dp_cached(start, cands, dts, reach_mats, v_max, u_max):
-    """horizon_dp with the grid-to-grid reachability matrices given (first step computed)."""
+def _dp_cached(start, cands, dts, pair_mats, v_max, u_max, ref_steps=None, smoothness=0.0):
+    """horizon_dp with the grid-to-grid transition matrices given (first step computed)."""
     h = len(cands)
     pos = [c.positions for c in cands]
     cost = [c.cost for c in cands]
     if any(len(p) == 0 for p in pos):
-        return horizon_dp(start, pos, cost, dts, v_max, u_max)
+        return horizon_dp(start, pos, cost, dts, v_max, u_max, ref_steps, smoothness)
     best = np.zeros(1)
     back = []
     for s in range(h):
-        ok = (reachable(np.asarray(start, float).reshape(1, 3), pos[0], dts[0], v_max, u_max)
-              if s == 0 else reach_mats[s])
-        tot = np.where(ok, best[:, None], np.inf)
+        pair = (_pair_cost(np.asarray(start, float).reshape(1, 3), pos[0], dts[0], v_max,
+                           u_max, None if ref_steps is None else ref_steps[0], smoothness)
+                if s == 0 else pair_mats[s])
+        tot = best[:, None] + pair
         arg = np.argmin(tot, axis=0)
         new = tot[arg, np.arange(len(pos[s]))]
         if not np.isfinite(new).any():
-            return horizon_dp(start, pos, cost, dts, v_max, u_max)
+            return horizon_dp(start, pos, cost, dts, v_max, u_max, ref_steps, smoothness)
         back.append(arg)
         best = new + cost[s]
     idx = np.empty(h, dtype=int)
@@ -438,7 +542,8 @@ def solve_horizon(scenario, tube, route, uav_position, route_time, rng, horizon_
     route_time: the ambulance's progress on the route's schedule (s since R[0] on schedule);
     the horizon is the next horizon_slots (default E) grid slots at least half a slot ahead.
     Within it, the exact DP minimises the sum of (19) with consecutive positions reachable
-    under V_max/U_max (a departure from the paper's independent choice, which is computed too).
+    under V_max/U_max (a departure from the paper's independent choice, which is computed too),
+    plus the smoothness term against reference_line when planner.smoothness > 0.
     A slot with no kept sample falls back to its sphere centre, flagged not valid.
     """
     t0 = time.perf_counter()
@@ -453,10 +558,12 @@ def solve_horizon(scenario, tube, route, uav_position, route_time, rng, horizon_
     lim = scenario.limits
     cands = [slot_candidates(scenario, tube, route, int(g), rng, b) for g in sel]
     dts = np.diff(np.concatenate([[route_time], tt[sel]]))
-    mats = [None] + [_grid_reach(scenario, tube, route, int(g), b, cands[s].positions,
-                                 cands[s + 1].positions)
+    mats = [None] + [_grid_pair(scenario, tube, route, int(g), b, cands[s].positions,
+                                cands[s + 1].positions)
                      for s, g in enumerate(sel[1:])]
-    idx, reached = _dp_cached(start, cands, dts, mats, lim.v_max, lim.u_max)
+    ref = reference_line(tube, np.concatenate([[route_time], tt[sel]]), lim)[0]
+    idx, reached = _dp_cached(start, cands, dts, mats, lim.v_max, lim.u_max,
+                              np.diff(ref, axis=0), scenario.planner.smoothness)
     n = len(sel)
     pos = np.empty((n, 3))
     cost = np.full(n, np.inf)

@@ -176,7 +176,8 @@ MAPS = __import__('pathlib').Path(__file__).resolve().parents[3] / 'maps'
 def dense():
     from risouav_planner.scenario import load_scenario
     scenario = load_scenario(MAPS / 'dense_urban')
-    tube = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed))
+    tube = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed),
+                            retries=2)
     return scenario, tube
 
 
@@ -225,7 +226,7 @@ def test_dense_urban_dp_matches_enumeration(dense):
 def test_candidates_record_why_they_were_rejected(dense):
     scenario, tube = dense
     for c in tube.candidates:
-        assert len(c.accepted) == scenario.planner.samples_per_point
+        assert len(c.accepted) == tube.attempts[-1]['samples_per_point']
         assert set(c.reasons) <= set(stage1.REASONS)
         rej = [i for i, r in enumerate(c.reasons) if r == 'no_los_ru_mt']
         mt = scenario.route_points_3d[c.k]
@@ -237,9 +238,11 @@ def test_candidates_record_why_they_were_rejected(dense):
 
 def test_same_seed_same_tube(dense):
     scenario, tube = dense
-    again = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed))
+    again = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed),
+                             retries=2)
     assert np.array_equal(again.centres, tube.centres) and again.energy == tube.energy
-    other = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed + 1))
+    other = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed + 1),
+                             retries=2)
     assert not np.array_equal(other.centres, tube.centres)
 
 

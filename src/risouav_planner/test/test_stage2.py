@@ -80,7 +80,7 @@ def _fly(samples_per_slot):
     from risouav_planner.scenario import load_scenario
     scenario = load_scenario(MAPS / 'dense_urban')
     rng = np.random.default_rng(scenario.planner.seed)
-    tube = stage1.plan_tube(scenario, rng=rng)
+    tube = stage1.plan_tube(scenario, rng=rng, retries=2)
     traj = stage2.run_stage2(scenario, tube, rng, samples_per_slot=samples_per_slot)
     return scenario, tube, traj
 
@@ -177,7 +177,7 @@ def test_two_base_stations_hand_over_to_the_best():
     assert not scenario.world.inside(far.position[None])[0]
     two = replace(scenario, base_stations=list(scenario.base_stations) + [far])
     rng = np.random.default_rng(3)
-    tube = stage1.plan_tube(two, rng=rng)
+    tube = stage1.plan_tube(two, rng=rng, retries=2)
     traj = stage2.run_stage2(two, tube, rng, samples_per_slot=60)
     assert {'bs0', 'bs1'} <= set(traj.bs_ids)
     assert traj.handovers
