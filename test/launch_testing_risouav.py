@@ -9,18 +9,28 @@ pytest fixtures in the shape of launch_testing, over the project's launcher.
   background thread, with `wait_for_message`, `collect` and `wait_for_topic` helpers.
 - Every process started through these fixtures is reaped at teardown, even when the test
   failed or timed out, and again at the end of the session.
+- At the end of the session, any project process (risouav_sim, the nodes, mcap_recorder, the
+  fault proxy, `risouav mission`) started by this session and still alive fails the run and is
+  killed. Processes are recognised by a token in their environment, inherited from the session,
+  so that other sessions' processes on the same machine are left alone.
 """
 
 import atexit
 import os
 import signal
-import threading
+import subprocess
 import time
 
 import pytest
 from risouav_bridge.launcher import Launch, LaunchDescription
+from risouav_planner.ros_util import BackgroundNode
 
 _ALL_LAUNCHES = []
+SESSION_TOKEN = f'{os.getpid()}-{time.time_ns()}'
+os.environ['RISOUAV_TEST_SESSION'] = SESSION_TOKEN  # inherited by everything a test starts
+PROJECT_EXECUTABLES = {'risouav_sim', 'mavlink_bridge', 'route_listener', 'tube_planner',
+                       'receding_horizon', 'beamformer', 'ambulance', 'mcap_recorder',
+                       'risouav_fault_proxy'}
 
 
 def _reap_all():
@@ -35,6 +45,51 @@ def _reap_all():
 
 
 atexit.register(_reap_all)
+
+
+def session_processes(token=SESSION_TOKEN):
+    """Return [(pid, command line)] of live project processes started by this session."""
+    found = []
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f'/proc/{entry}/environ', 'rb') as f:
+                if f'RISOUAV_TEST_SESSION={token}'.encode() not in f.read().split(b'\0'):
+                    continue
+            with open(f'/proc/{entry}/stat') as f:
+                if f.read().rsplit(')', 1)[1].split()[0] == 'Z':
+                    continue  # exited, not yet reaped
+            with open(f'/proc/{entry}/cmdline', 'rb') as f:
+                argv = [a.decode(errors='replace') for a in f.read().split(b'\0') if a]
+        except OSError:
+            continue  # gone meanwhile, or not ours to read
+        names = [os.path.basename(a) for a in argv[:2]]
+        if PROJECT_EXECUTABLES & set(names) or \
+                ('risouav' in names and 'mission' in argv[1:3]):
+            found.append((int(entry), ' '.join(argv)))
+    return found
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Fail the run if a project process this session started outlived it; kill those."""
+    left = session_processes()
+    for pid, _ in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    _reap_all()
+    if left:
+        text = 'project processes left behind (killed now):\n' + '\n'.join(
+            f'  pid {pid}: {cmd[:200]}' for pid, cmd in left)
+        reporter = session.config.pluginmanager.get_plugin('terminalreporter')
+        if reporter is not None:
+            reporter.write_sep('=', 'risouav processes left behind', red=True)
+            reporter.write_line(text)
+        else:
+            print(text)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 def assert_exit_codes(codes, allowed=(0,)):
@@ -76,27 +131,11 @@ def launch(ros_domain):
         lut.shutdown(sigint_timeout=5.0, sigterm_timeout=3.0)
 
 
-class TestNode:
+class TestNode(BackgroundNode):
     """An rclpy node for a test, spinning in its own context and thread."""
 
     def __init__(self, context, name='test_node'):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        self.node = rclpy.create_node(name, context=context)
-        self._executor = SingleThreadedExecutor(context=context)
-        self._executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set():
-            try:
-                self._executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self._stop.is_set():
-                    return
-                raise
+        super().__init__(context, name)
 
     def collect(self, msg_type, topic, qos=10):
         """Subscribe and return a list that fills with every message received."""
@@ -120,11 +159,16 @@ class TestNode:
             return None
         return wait_until(found, timeout, f'topic {topic!r} did not appear within {timeout} s')
 
-    def destroy(self):
-        """Stop spinning and destroy the node."""
-        self._stop.set()
-        self._thread.join(timeout=2)
-        self.node.destroy_node()
+
+def stop_process_group(proc, timeout=20):
+    """SIGINT a process started with start_new_session, SIGKILL it if it does not exit."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
 
 
 def wait_until(condition, timeout, message='condition not met'):

@@ -11,13 +11,14 @@ autopilot on a real UAV.
 import json
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import threading
 import uuid
 
 import pytest
+
+from launch_testing_risouav import stop_process_group
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 IMAGE = os.environ.get('RISOUAV_IMAGE', 'risouav:latest')
@@ -62,12 +63,7 @@ def test_graph_on_host_flies_the_vehicle_in_the_container(container, tmp_path, r
              '--external-vehicle', '--mavlink-port', str(port), '--out', str(out)],
             capture_output=True, text=True, timeout=600)
     finally:
-        os.killpg(sim.pid, signal.SIGINT)
-        try:
-            sim.wait(20)
-        except subprocess.TimeoutExpired:
-            os.killpg(sim.pid, signal.SIGKILL)
-            sim.wait()
+        stop_process_group(sim)
         reader.join(5)
     sim_output = ''.join(sim_lines)
     assert 'risouav_sim ready' in sim_output, sim_output[-3000:]

@@ -8,7 +8,6 @@ model (risouav_planner.flight_check), independently of the planner's own flags.
 
 import json
 import os
-import signal
 import subprocess
 import threading
 import time
@@ -21,6 +20,8 @@ from risouav_msgs.msg import AmbulanceState, MapRoute, Setpoint, TubePath, Vehic
 from risouav_planner.flight_check import link_samples, motion_maxima
 from risouav_planner.ros_util import LATCHED_QOS
 from risouav_planner.scenario import load_scenario
+
+from launch_testing_risouav import stop_process_group
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIO = os.path.join(ROOT, 'maps', 'dense_urban')
@@ -83,13 +84,7 @@ def run_mission(tmp_path, watcher, extra=(), during=None, timeout=420):
             during(proc, lines)
         proc.wait(timeout)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+        stop_process_group(proc)
         watcher.stop()
         reader.join(5)
     output = ''.join(lines)

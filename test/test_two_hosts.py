@@ -11,7 +11,6 @@ it, and ROS discovery is widened from LOCALHOST to SUBNET.
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import textwrap
@@ -19,6 +18,8 @@ import threading
 import uuid
 
 import pytest
+
+from launch_testing_risouav import stop_process_group
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -88,16 +89,6 @@ def start(ns, cmd, env):
     return proc, lines
 
 
-def stop(proc):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-
-
 def test_graph_and_vehicle_on_two_hosts(hosts, tmp_path, ros_domain):
     onboard, vehicle, onboard_ip, _ = hosts
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET')
@@ -114,8 +105,8 @@ def test_graph_and_vehicle_on_two_hosts(hosts, tmp_path, ros_domain):
              '--connection', f'udpin:{onboard_ip}:{port}', '--mavlink-port', str(port),
              '--out', str(out)], capture_output=True, text=True, env=env, timeout=600)
     finally:
-        stop(gcs)
-        stop(sim)
+        stop_process_group(gcs)
+        stop_process_group(sim)
     assert mission.returncode == 0, mission.stdout[-3000:] + mission.stderr[-3000:]
     report = json.loads((out / 'mission.json').read_text())
     assert report['completed'] and report['slots_flown'] >= 190

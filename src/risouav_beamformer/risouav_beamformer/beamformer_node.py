@@ -12,7 +12,7 @@ from risouav_planner import channel
 from risouav_planner.conversions import point, quaternion_yaw
 from risouav_planner.errors import RisouavError
 from risouav_planner.flight_check import link_samples
-from risouav_planner.ros_util import Diagnostics, run_node
+from risouav_planner.ros_util import Diagnostics, run_node, scenario_parameters
 
 from risouav_beamformer.beamforming import phase_shifts
 
@@ -29,17 +29,12 @@ class Beamformer(Node):
     def __init__(self):
         super().__init__('beamformer')
         d = ParameterDescriptor
-        self.declare_parameter('scenario', '', d(description='scenario directory',
-                                                 read_only=True))
-        self.declare_parameter('seed', 0, d(description='seed of the Rayleigh direct link',
-                                            read_only=True))
+        self._scenario, seed = scenario_parameters(self, 'seed of the Rayleigh direct link')
         self.declare_parameter('varpi', 0.0, d(description='common phase offset of (17), rad'))
         self.declare_parameter('heading_model', '', d(
             description="direction cosines: 'geometric' (along the heading) or 'paper'; "
                         'empty: the scenario setting'))
-        from risouav_planner.scenario import load_scenario
-        self._scenario = load_scenario(self.get_parameter('scenario').value)
-        self._rng = np.random.default_rng(int(self.get_parameter('seed').value) + 17)
+        self._rng = np.random.default_rng(seed + 17)
         self._diag = Diagnostics(self)
         self._phase_pub = self.create_publisher(PhaseShifts, 'phase_shifts', 10)
         self._link_pub = self.create_publisher(LinkQuality, 'link_quality', 10)

@@ -24,6 +24,7 @@ import numpy as np
 
 from risouav_bridge.launcher import find_package_prefix, Launch, LaunchDescription
 from risouav_planner.errors import RisouavError
+from risouav_planner.ros_util import BackgroundNode
 
 LAUNCH_FILE = 'mission.launch.yaml'
 TRACK_COLUMNS = ['t', 'x', 'y', 'z', 'yaw', 'mt_x', 'mt_y', 'bs', 'los_bsru', 'los_rumt',
@@ -44,17 +45,14 @@ def launch_file_path():
                         'launch', LAUNCH_FILE)
 
 
-class MissionMonitor:
+class MissionMonitor(BackgroundNode):
     """An rclpy node that watches the graph from outside and drives the mission's services."""
 
     def __init__(self, context, sample_rate=10.0):
-        from geometry_msgs.msg import PoseStamped  # noqa: F401 (type import check)
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from risouav_msgs.msg import (AmbulanceState, LinkQuality, Setpoint, TubePath,
                                       VehicleState)
         from risouav_planner.ros_util import LATCHED_QOS
-        self.node = rclpy.create_node('mission_monitor', context=context)
+        super().__init__(context, 'mission_monitor')
         self.lock = threading.Lock()
         self.vehicle = None
         self.ambulance = None
@@ -72,19 +70,6 @@ class MissionMonitor:
         n.create_subscription(Setpoint, 'setpoint', self._on_setpoint, 50)
         n.create_subscription(TubePath, 'tube_path', self._set('tube'), LATCHED_QOS)
         n.create_timer(1.0 / sample_rate, self._sample)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(n)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if not self._stop.is_set():
-                    raise
 
     def _set(self, name):
         def cb(msg):
@@ -148,12 +133,6 @@ class MissionMonitor:
                     return
             time.sleep(0.05)
         raise MissionError(f'timed out after {timeout:.0f} s waiting for {what}')
-
-    def destroy(self):
-        """Stop spinning and destroy the node."""
-        self._stop.set()
-        self._thread.join(2)
-        self.node.destroy_node()
 
 
 class MissionError(RuntimeError):

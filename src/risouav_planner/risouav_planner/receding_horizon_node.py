@@ -13,7 +13,7 @@ from nav_msgs.msg import Path
 from risouav_planner.conversions import nav_path, point, route_from_msg, tube_plan_from_msg
 from risouav_planner.errors import RisouavError
 from risouav_planner.receding import ProgressRate, RecedingHorizon
-from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node
+from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, scenario_parameters
 
 
 class RecedingHorizonNode(Node):
@@ -22,16 +22,10 @@ class RecedingHorizonNode(Node):
     def __init__(self):
         super().__init__('receding_horizon')
         d = ParameterDescriptor
-        self.declare_parameter('scenario', '', d(description='scenario directory',
-                                                 read_only=True))
-        self.declare_parameter('seed', 0, d(description='random seed of Stage 2',
-                                            read_only=True))
+        self._scenario, self._seed = scenario_parameters(self, 'random seed of Stage 2')
         self.declare_parameter('rate', 10.0, d(description='setpoint rate, Hz', read_only=True))
         self.declare_parameter('horizon_slots', 0, d(
             description='slots per horizon (0: E, one segment)', read_only=True))
-        from risouav_planner.scenario import load_scenario
-        self._scenario = load_scenario(self.get_parameter('scenario').value)
-        self._seed = int(self.get_parameter('seed').value)
         self._horizon_slots = int(self.get_parameter('horizon_slots').value) or None
         self._diag = Diagnostics(self)
         self._sp_pub = self.create_publisher(Setpoint, 'setpoint', 10)

@@ -68,3 +68,53 @@ def to_point(xyz):
 def from_point(p):
     """geometry_msgs/Point to a [x, y, z] list."""
     return [p.x, p.y, p.z]
+
+
+def scenario_parameters(node, seed_description):
+    """
+    Declare the read-only `scenario` and `seed` parameters every planning node takes.
+
+    Returns (Scenario, seed). A missing or bad scenario raises RisouavError, which run_node
+    reports as the node's fatal start-up error.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+    from risouav_planner.scenario import load_scenario
+    node.declare_parameter('scenario', '', ParameterDescriptor(
+        description='scenario directory (maps/<name>)', read_only=True))
+    node.declare_parameter('seed', 0, ParameterDescriptor(description=seed_description,
+                                                          read_only=True))
+    path = node.get_parameter('scenario').value
+    if not path:
+        from risouav_planner.errors import RisouavError
+        raise RisouavError('parameter `scenario` is required (a scenario directory)',
+                           node.get_name())
+    return load_scenario(path), int(node.get_parameter('seed').value)
+
+
+class BackgroundNode:
+    """An rclpy node in a given context, spun by its own executor in a daemon thread."""
+
+    def __init__(self, context, name):
+        from rclpy.executors import SingleThreadedExecutor
+        import threading
+        self.node = rclpy.create_node(name, context=context)
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set():
+            try:
+                self._executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self._stop.is_set():
+                    return
+                raise
+
+    def destroy(self):
+        """Stop spinning and destroy the node."""
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.node.destroy_node()

@@ -12,7 +12,7 @@ from visualization_msgs.msg import MarkerArray
 
 from risouav_planner.conversions import nav_path, route_from_msg, tube_markers, tube_to_msg
 from risouav_planner.errors import RisouavError
-from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node
+from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, scenario_parameters
 
 
 class TubePlanner(Node):
@@ -21,15 +21,9 @@ class TubePlanner(Node):
     def __init__(self):
         super().__init__('tube_planner')
         d = ParameterDescriptor
-        self.declare_parameter('scenario', '', d(description='scenario directory',
-                                                 read_only=True))
-        self.declare_parameter('seed', 0, d(description='random seed of Stage 1',
-                                            read_only=True))
+        self._scenario, self._seed = scenario_parameters(self, 'random seed of Stage 1')
         self.declare_parameter('retries', 2, d(description='automatic retries with more '
                                                'samples and a smaller radius', read_only=True))
-        from risouav_planner.scenario import load_scenario
-        self._scenario = load_scenario(self.get_parameter('scenario').value)
-        self._seed = int(self.get_parameter('seed').value)
         self._retries = int(self.get_parameter('retries').value)
         self._diag = Diagnostics(self)
         self._tube_pub = self.create_publisher(TubePath, 'tube_path', LATCHED_QOS)
