@@ -32,7 +32,8 @@ PARAMETERS = [
      None),
     ('setpoint_rate', 20.0, 'Hz at which setpoints are streamed to the autopilot', True,
      (1.0, 50.0)),
-    ('link_timeout', 3.0, 's without HEARTBEAT before the link counts as lost', False,
+    ('link_timeout', 3.0, 's without HEARTBEAT before the link counts as lost (and no other '
+     'message for 1 s: a lossy link that drops a few HEARTBEATs is not lost)', False,
      (0.5, 60.0)),
     ('setpoint_timeout', 1.0, 's without a planner setpoint before holding position', False,
      (0.1, 60.0)),
@@ -55,6 +56,7 @@ PARAMETERS = [
     ('scenario', '', 'scenario directory: when set, the geofence box is the map bounds and the '
      'altitude band tops out at Z_max', True, None),
 ]
+STREAM_WITHOUT_POSITION = 0.5  # s: no setpoint goes out when no position came for longer
 
 
 class MavlinkBridge(Node):
@@ -92,6 +94,7 @@ class MavlinkBridge(Node):
         self._t0 = time.monotonic()
         self._velocity = (0.0, 0.0, 0.0)
         self._time_boot = None
+        self._rx_time = -math.inf  # last message of any kind from the vehicle
         self._started = False
         self._last_status = None
         self._energy = math.nan
@@ -206,19 +209,26 @@ class MavlinkBridge(Node):
 
     def _tick(self, now):
         v = self._vehicle
-        alive = now - v.heartbeat_time < self._p['link_timeout']
+        timeout = self._p['link_timeout']
+        alive = now - v.heartbeat_time < timeout or now - self._rx_time < min(1.0, timeout)
         if v.connected and not alive:
+            v.connected = False
             self._counters['link_losses'] += 1
-            self.get_logger().warn('link to the vehicle lost')
-        v.connected = alive
+            self.get_logger().warn(f'link to the vehicle lost (no HEARTBEAT for '
+                                   f'{now - v.heartbeat_time:.1f} s)')
+            self._publish_state()  # link_alive false now, not at the next telemetry
         if self._p['auto_start'] and not self._started and alive and v.position is not None:
             self._started = True
             self._seq.start(now, v)
         for command, params in self._seq.update(now, v):
             self._send_command(command, params)
-        if self._seq.target is not None:
+        if self._seq.target is not None and self._hears_vehicle(now):
             self._send_target(self._seq.target)
         self._publish_status()
+
+    def _hears_vehicle(self, now):
+        """Stream only while positions arrive: nothing blind, nothing to a vehicle just back."""
+        return now - self._vehicle.position_time < STREAM_WITHOUT_POSITION
 
     # ---- ROS in ----------------------------------------------------------------------------
 
@@ -233,7 +243,7 @@ class MavlinkBridge(Node):
                 return
             if self._seq.step == offboard.FOLLOWING:
                 self._seq.update(now, self._vehicle)
-                if self._seq.target is self._seq.setpoint:
+                if self._seq.target is self._seq.setpoint and self._hears_vehicle(now):
                     self._send_target(self._seq.target)  # on the wire now, not at the next tick
 
     # ---- MAVLink in ------------------------------------------------------------------------
@@ -271,6 +281,7 @@ class MavlinkBridge(Node):
         v = self._vehicle
         publish = False
         with self._lock:
+            self._rx_time = now
             if mtype == 'HEARTBEAT':
                 if msg.get_srcComponent() != self._p['target_component'] or msg.autopilot == 8:
                     return
@@ -280,18 +291,23 @@ class MavlinkBridge(Node):
                         f'{"armed" if msg.base_mode & 128 else "disarmed"}')
                 if not v.connected:
                     self.get_logger().info('vehicle HEARTBEAT: link up')
+                    v.link_up_time = now
                 v.connected = True
                 v.armed = bool(msg.base_mode & px4.MAV_MODE_FLAG_SAFETY_ARMED)
                 v.custom_mode = msg.custom_mode
                 v.heartbeat_time = now
             elif mtype == 'LOCAL_POSITION_NED':
-                if self._time_boot is not None and msg.time_boot_ms / 1000.0 < self._time_boot - 1:
-                    self._counters['reboots'] += 1
-                    self.get_logger().warn('vehicle time went backwards: it rebooted')
+                rebooted = self._time_boot is not None and \
+                    msg.time_boot_ms / 1000.0 < self._time_boot - 1
                 self._time_boot = msg.time_boot_ms / 1000.0
                 v.position = px4.ned_to_enu([msg.x, msg.y, msg.z])
+                v.position_time = now
                 self._velocity = px4.ned_to_enu([msg.vx, msg.vy, msg.vz])
                 publish = True
+                if rebooted:
+                    self._counters['reboots'] += 1
+                    self.get_logger().warn('vehicle time went backwards: it rebooted')
+                    self._seq.on_reboot(now, v)
             elif mtype == 'ATTITUDE':
                 v.yaw = px4.yaw_ned_to_enu(msg.yaw)
             elif mtype == 'EXTENDED_SYS_STATE':

@@ -3,11 +3,14 @@ The PX4 offboard sequence as a pure state machine (no rclpy, no sockets).
 
 Steps (REFERENCE.md): stream the current position for more than 1 s, switch to OFFBOARD with
 DO_SET_MODE param2 = 6, arm, take off to the planned altitude, follow the planner's
-setpoints; hold and land on request. Every command is confirmed twice, by its COMMAND_ACK and
-by a HEARTBEAT received after the ACK that shows the new state (PX4 ACKs some requests it
-then ignores), and retried with exponential backoff. The caller feeds time, vehicle
-observations, ACKs and setpoints in, and sends the commands `update()` returns and streams
-`target` (None = stream nothing) at its own rate.
+setpoints; hold and land on request. A mission interrupted by a lost link or a vehicle
+reboot resumes when the vehicle is heard again: straight back to FOLLOWING if it is still in
+OFFBOARD and armed, else the sequence runs again from the vehicle's new position (streaming it,
+OFFBOARD, arming, and a take-off only if the vehicle is on the ground). Every command is
+confirmed twice, by its COMMAND_ACK and by a HEARTBEAT received after the ACK that shows the
+new state (PX4 ACKs some requests it then ignores), and retried with exponential backoff.
+The caller feeds time, vehicle observations, ACKs and setpoints in, and sends the commands
+`update()` returns and streams `target` (None = stream nothing) at its own rate.
 """
 
 import math
@@ -48,6 +51,8 @@ class Vehicle:
         self.landed_state = px4.MAV_LANDED_STATE_UNDEFINED
         self.position = None
         self.yaw = 0.0
+        self.position_time = -math.inf  # when `position` was last reported
+        self.link_up_time = -math.inf  # when a HEARTBEAT last (re)established the link
 
 
 class StreamTarget:
@@ -177,6 +182,8 @@ class OffboardSequence:
         self.setpoint_time = -math.inf
         self.first_setpoint_z = None
         self.stale = False
+        self.resume = False  # a mission interrupted by a lost link, resumed when it returns
+        self.failsafe_from = None  # the step a FAILSAFE interrupted
         self.counters = {'setpoints': 0, 'setpoints_invalid': 0, 'setpoints_clamped': 0,
                          'setpoints_stale': 0, 'commands_sent': 0}
         self.transitions = []
@@ -185,6 +192,7 @@ class OffboardSequence:
 
     def _goto(self, step, now, message):
         self.step = step
+        self.resume = False
         self.step_time = now
         self.message = message
         self.tracker = None
@@ -210,10 +218,11 @@ class OffboardSequence:
         self._begin(now, vehicle)
         return True, self.message
 
-    def _begin(self, now, vehicle):
+    def _begin(self, now, vehicle, why=''):
         self._capture_hold(vehicle)
         self.takeoff_z = None
-        self._goto(STREAMING, now, 'streaming the current position before OFFBOARD')
+        self._goto(STREAMING, now, (why + ': ' if why else '') +
+                   'streaming the current position before OFFBOARD')
 
     def hold(self, now, vehicle):
         """Hold position: by streaming it while in OFFBOARD, else by AUTO.LOITER."""
@@ -279,18 +288,50 @@ class OffboardSequence:
     def _watch(self, now, vehicle):
         """Abort conditions common to the flying steps; True if the step was left."""
         if not vehicle.connected:
-            self._goto(FAILSAFE, now, 'link to the vehicle lost')
+            resume = self.step in RUNNING
+            self._failsafe(now, 'link to the vehicle lost' +
+                           (': resuming when it returns' if resume else ''), resume)
             return True
         if self.step in FLYING + (ARMING,) and vehicle.custom_mode != px4.OFFBOARD and \
                 not (self.step == HOLDING and self.target is None):
-            self._goto(FAILSAFE, now, 'vehicle left OFFBOARD for '
-                       f'{px4.mode_name(vehicle.custom_mode)}')
+            self._failsafe(now, 'vehicle left OFFBOARD for '
+                           f'{px4.mode_name(vehicle.custom_mode)}')
             return True
         if self.step in FLYING and not vehicle.armed and \
                 not (self.step == HOLDING and self.target is None):
-            self._goto(FAILSAFE, now, 'vehicle disarmed')
+            self._failsafe(now, 'vehicle disarmed')
             return True
         return False
+
+    def _failsafe(self, now, message, resume=False):
+        self.failsafe_from = self.step
+        self._goto(FAILSAFE, now, message)
+        self.resume = resume
+
+    def on_reboot(self, now, vehicle):
+        """
+        Restart the sequence for a vehicle that rebooted mid-mission (its boot time went back).
+
+        Nothing planned for the old boot is streamed: the sequence starts again from the new
+        boot's reported position. A FAILSAFE the reboot itself caused (the new boot's first
+        HEARTBEAT, disarmed in another mode, can arrive just before its first position, which
+        is what reveals the reboot) counts as an interrupted mission too.
+        """
+        caused = self.step == FAILSAFE and self.failsafe_from in RUNNING and \
+            now - self.step_time < 2.0
+        if self.step in RUNNING or self.resume or caused:
+            self.target = None
+            self._begin(now, vehicle, 'vehicle rebooted: re-running the offboard sequence')
+            return True
+        return False
+
+    def _resume(self, now, vehicle):
+        if vehicle.custom_mode == px4.OFFBOARD and vehicle.armed:
+            self._goto(FOLLOWING, now, 'link back, still in OFFBOARD: following setpoints')
+            self.stale = False
+        else:
+            self._begin(now, vehicle, 'link back: re-establishing OFFBOARD from '
+                        f'{px4.mode_name(vehicle.custom_mode)}')
 
     def _run_tracker(self, now, vehicle, on_done):
         state = self.tracker.poll(now, vehicle)
@@ -308,6 +349,10 @@ class OffboardSequence:
         """Advance the sequence; returns the commands to send as (command, params7) pairs."""
         step = self.step
         out = []
+        if step == FAILSAFE and self.resume and vehicle.connected and \
+                vehicle.position_time > vehicle.link_up_time:  # heard again, a fresh position
+            self._resume(now, vehicle)
+            step = self.step
         if step in (IDLE, LANDED, FAILSAFE, ERROR):
             self.target = None
             return out
@@ -335,7 +380,7 @@ class OffboardSequence:
             if self.tracker is None:
                 self.tracker = CommandTracker(
                     'ARM', px4.MAV_CMD_COMPONENT_ARM_DISARM, (1, 0), lambda v: v.armed, self.cfg)
-            out = self._run_tracker(now, vehicle, lambda: self._start_takeoff(now))
+            out = self._run_tracker(now, vehicle, lambda: self._start_takeoff(now, vehicle))
         elif step == TAKEOFF:
             z = vehicle.position[2]
             if abs(z - self.takeoff_z) < self.cfg.takeoff_tolerance:
@@ -356,7 +401,10 @@ class OffboardSequence:
             self._follow(now, vehicle)
         return out
 
-    def _start_takeoff(self, now):
+    def _start_takeoff(self, now, vehicle):
+        if vehicle.landed_state == px4.MAV_LANDED_STATE_IN_AIR:  # resumed in the air
+            self._goto(FOLLOWING, now, 'in the air: following setpoints')
+            return
         z = self.first_setpoint_z if self.first_setpoint_z is not None \
             else self.cfg.takeoff_altitude
         target = self._clamp(np.array([self.hold_position[0], self.hold_position[1], z]))[0]
