@@ -17,15 +17,15 @@ def link_samples(scenario, uav, mt):
     """
     Compute LoS and SNR along a trajectory: per sample the serving station and its link state.
 
-    uav (N, 3) and mt (N, 2 or 3) in ENU metres. Returns a dict of arrays: bs (index of the
+    uav (N, 3) and mt (N, 2 or 3) in ENU metres (2-D: at the scenario's mt_height). Returns a dict of arrays: bs (index of the
     serving station, -1 when none has LoS on both links), los_bsru, los_rumt, los_bsmt (bool, of
     the serving station or of the best-SNR station when none serves), snr_db (coherent SNR of
     that station; -inf-free: blocked links still report the free-space figure).
     """
     uav = np.atleast_2d(np.asarray(uav, float))
     mt = np.atleast_2d(np.asarray(mt, float))
-    if mt.shape[1] == 2:
-        mt = np.column_stack([mt, np.zeros(len(mt))])
+    if mt.shape[1] == 2:  # on the street: at the ambulance's antenna height, as planned
+        mt = np.column_stack([mt, np.full(len(mt), scenario.mt_height)])
     world = scenario.world
     n, nbs = len(uav), len(scenario.base_stations)
     los_ru = np.zeros((n, nbs), bool)
