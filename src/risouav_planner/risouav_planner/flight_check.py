@@ -17,10 +17,11 @@ def link_samples(scenario, uav, mt):
     """
     Compute LoS and SNR along a trajectory: per sample the serving station and its link state.
 
-    uav (N, 3) and mt (N, 2 or 3) in ENU metres (2-D: at the scenario's mt_height). Returns a dict of arrays: bs (index of the
-    serving station, -1 when none has LoS on both links), los_bsru, los_rumt, los_bsmt (bool, of
-    the serving station or of the best-SNR station when none serves), snr_db (coherent SNR of
-    that station; -inf-free: blocked links still report the free-space figure).
+    uav (N, 3) and mt (N, 2 or 3) in ENU metres (2-D: at the scenario's mt_height). Returns a
+    dict of arrays: bs (index of the serving station, -1 when none has LoS on both links),
+    los_bsru, los_rumt, los_bsmt (bool, of the serving station or of the best-SNR station when
+    none serves), snr_db (coherent SNR of that station; blocked links still report the
+    free-space figure).
     """
     uav = np.atleast_2d(np.asarray(uav, float))
     mt = np.atleast_2d(np.asarray(mt, float))
