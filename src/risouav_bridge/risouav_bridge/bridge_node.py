@@ -211,12 +211,12 @@ class MavlinkBridge(Node):
         v = self._vehicle
         timeout = self._p['link_timeout']
         alive = now - v.heartbeat_time < timeout or now - self._rx_time < min(1.0, timeout)
-        if v.connected and not alive:
+        lost = v.connected and not alive
+        if lost:
             v.connected = False
             self._counters['link_losses'] += 1
             self.get_logger().warn(f'link to the vehicle lost (no HEARTBEAT for '
                                    f'{now - v.heartbeat_time:.1f} s)')
-            self._publish_state()  # link_alive false now, not at the next telemetry
         if self._p['auto_start'] and not self._started and alive and v.position is not None:
             self._started = True
             self._seq.start(now, v)
@@ -225,6 +225,8 @@ class MavlinkBridge(Node):
         if self._seq.target is not None and self._hears_vehicle(now):
             self._send_target(self._seq.target)
         self._publish_status()
+        if lost:
+            self._on_diagnostics()  # link_alive false and the diagnostic now, not in 1 s
 
     def _hears_vehicle(self, now):
         """Stream only while positions arrive: nothing blind, nothing to a vehicle just back."""
@@ -305,6 +307,7 @@ class MavlinkBridge(Node):
                 self._velocity = px4.ned_to_enu([msg.vx, msg.vy, msg.vz])
                 publish = True
                 if rebooted:
+                    v.landed_state = px4.MAV_LANDED_STATE_UNDEFINED  # the old boot's, until told
                     self._counters['reboots'] += 1
                     self.get_logger().warn('vehicle time went backwards: it rebooted')
                     self._seq.on_reboot(now, v)
