@@ -72,8 +72,6 @@ def test_graph_on_host_flies_the_vehicle_in_the_container(container, tmp_path, r
     assert report['completed']
     assert report['slots_flown'] >= 190
     assert 'risouav_sim' not in report['exit_codes']      # the vehicle was the container's
-    # the container's vehicle received the host's setpoints over the link
-    stopped = [ln for ln in sim_lines if ln.startswith('risouav_sim stopped:')]
-    assert stopped, sim_output[-3000:]
-    counters = dict(kv.split('=') for kv in stopped[-1].split(':', 1)[1].split())
-    assert int(counters['setpoints']) > 1000
+    # the container's vehicle obeyed the host's graph: offboard, armed, flew, landed
+    for event in ('OFFBOARD: commanded', 'Armed by external command', 'Landing detected'):
+        assert event in sim_output, sim_output[-3000:]

@@ -78,8 +78,8 @@ def test_processes_run_output_is_collected_and_shutdown_escalates(tmp_path):
     polite = tmp_path / 'polite.py'
     polite.write_text(textwrap.dedent("""
         import time
-        print('polite up', flush=True)
         try:
+            print('polite up', flush=True)
             while True:
                 time.sleep(0.1)
         except KeyboardInterrupt:
