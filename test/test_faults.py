@@ -10,6 +10,7 @@ bridge's state on mission_status and /diagnostics, the setpoints the bridge put 
 fault and the recovery are shown.
 """
 
+import csv
 import json
 import math
 import os
@@ -312,8 +313,8 @@ def test_vehicle_restart_new_boot_no_stale_setpoints(launch, test_node, tmp_path
     off = np.linalg.norm(first[:, :2] - _pos(new)[:2], axis=1)
     assert np.all(first[:, 2] <= 2.0 + 1e-6), first  # the ground, raised to altitude_min 2 m
     print(f'vehicle restart: boot {old_boot:.1f} s -> {new.time_boot:.2f} s; first 20 '
-          f'setpoints after it within {off.max():.2f} m (horizontally) of the new position; the stale '
-          f'target was {np.linalg.norm(old_target - _pos(new)):.0f} m away')
+          f'setpoints after it within {off.max():.2f} m (horizontally) of the new position; '
+          f'the stale target was {np.linalg.norm(old_target - _pos(new)):.0f} m away')
     assert blind[0][0] >= t_boot - 0.2, 'setpoints sent before the new vehicle was heard'
     assert off.max() < 1.0 and np.linalg.norm(old_target - _pos(new)) > 20.0
     steps = []
@@ -325,3 +326,182 @@ def test_vehicle_restart_new_boot_no_stale_setpoints(launch, test_node, tmp_path
               s.position.z > 20.0, 40, 'the UAV did not take off again')
     assert_follows(obs, t_boot, 'vehicle restarted')
     assert_exit_codes(graph.shutdown())
+
+
+def _recover(bag, out):
+    """Run `risouav log recover` on a bag; return the recovered log's records and counts."""
+    run = subprocess.run(['risouav', 'log', 'recover', str(bag), '-o', str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    info = subprocess.run(['risouav', 'log', 'info', str(out), '--json'], capture_output=True,
+                          text=True, timeout=120)
+    assert info.returncode == 0, info.stderr  # the recovered bag is a valid, complete bag
+    log = read_log(out)
+    assert not log.problems, log.problems
+    return log, run.stderr
+
+
+def _assert_complete_until(log, end_ns, what):
+    """Telemetry in the log runs without a gap up to within flush_interval (1 s) of end_ns."""
+    states = [r.log_time for r in log.records if r.channel.topic == '/vehicle_state']
+    assert states, f'{what}: no vehicle_state recorded'
+    assert {'/tube_path', '/mission_status', '/mavlink/raw'} <= set(log.channels), what
+    gaps = np.diff(states) / 1e9
+    short = (end_ns - states[-1]) / 1e9
+    print(f'{what}: {len(log.records)} messages recovered, vehicle_state to {short:.2f} s '
+          f'before the end, largest gap {gaps.max():.2f} s')
+    assert short < 1.0 + 0.6, f'{what}: the last {short:.1f} s before the end are missing'
+    assert gaps.max() < 0.5, f'{what}: a {gaps.max():.1f} s hole in the telemetry'
+
+
+def test_recorder_killed_and_disk_full_flight_goes_on(launch, test_node, tmp_path):
+    """
+    Kill the graph's mcap_recorder (SIGKILL) mid-flight; a second recorder fills a 1 MiB tmpfs.
+
+    Neither stops the flight or another process; the full disk is reported (an ERROR on
+    /diagnostics, a `writing failed` line, exit code 3) and the recorder keeps running without
+    growing; both bags are recovered by `risouav log recover` into valid bags holding the
+    telemetry without gaps up to the last flush (flush_interval 1 s) before the kill / the
+    disk filling up.
+    """
+    full = tmp_path / 'full'
+    full.mkdir()
+    mount = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=1m', 'tmpfs', str(full)],
+                           capture_output=True, text=True)
+    if mount.returncode != 0:
+        pytest.skip(f'cannot mount a 1 MiB tmpfs for the disk-full case: {mount.stderr}')
+    graph = second = None
+    try:
+        extra = tmp_path / 'recorder_full.launch.yaml'
+        extra.write_text(json.dumps({'launch': [{'node': {
+            'pkg': 'risouav_bridge', 'exec': 'mcap_recorder', 'name': 'mcap_recorder_full',
+            'param': [{'name': 'output', 'value': str(full / 'bag')}]}}]}))
+        obs = Observer(test_node)
+        graph = start_graph(launch, tmp_path)
+        second = launch(str(extra))
+        wait_ready(graph, second)
+        fly(test_node, obs, 4.0)
+        graph['mcap_recorder'].signal(signal.SIGKILL)
+        t_kill, kill_ns = time.monotonic(), time.time_ns()
+        wait_until(lambda: graph['mcap_recorder'].returncode is not None, 5, 'recorder alive')
+        line = second.assert_wait_for('writing failed', 'mcap_recorder_full', timeout=60)
+        errors = [(t, s) for t, d in list(obs.diag) for s in d.status
+                  if s.level == DiagnosticStatus.ERROR and 'writing failed' in s.message]
+        assert errors, 'no ERROR diagnostic for the full disk'
+        full_ns = min(int(d.header.stamp.sec * 1e9 + d.header.stamp.nanosec)
+                      for _, d in list(obs.diag) for s in d.status
+                      if 'writing failed' in s.message) - 1_000_000_000  # at most 1 s before
+        print(f'disk full: {line.strip()!r}; diagnostic {errors[0][1].message!r}')
+        assert 'No space left on device' in line
+        time.sleep(3.0)  # the flight goes on without the recorders
+        alive = [n for n, p in graph.processes.items() if n != 'mcap_recorder' and
+                 p.returncode is not None]
+        assert not alive and second['mcap_recorder_full'].returncode is None, alive
+        flown = obs.since(obs.states, t_kill)
+        assert all(s.mode == 'OFFBOARD' and s.armed for _, s in flown)
+        assert obs.status[-1][1].state == MissionStatus.FOLLOWING, obs.status[-1][1]
+        assert np.linalg.norm(_pos(flown[-1][1]) - _pos(flown[0][1])) > 10.0
+        codes = graph.shutdown()
+        assert codes.pop('mcap_recorder') == -signal.SIGKILL
+        assert_exit_codes(codes)
+        full_code = second.shutdown()['mcap_recorder_full']
+        assert full_code == 3, full_code  # an error exit, after finishing its run
+        killed, _ = _recover(tmp_path / 'bag', tmp_path / 'killed_recovered')
+        _assert_complete_until(killed, kill_ns, 'recorder killed')
+        filled, _ = _recover(full / 'bag', tmp_path / 'full_recovered')
+        _assert_complete_until(filled, full_ns, 'disk full')
+    finally:
+        for started in (second, graph):  # the tmpfs cannot be unmounted while written to
+            if started is not None:
+                started.shutdown()
+        subprocess.run(['umount', str(full)], check=False)
+
+
+def test_two_graphs_on_two_domains_do_not_interfere(launch, test_node, ros_domain,
+                                                    monkeypatch, tmp_path):
+    """
+    Two mission graphs at once: ROS domains, MAVLink ports, seeds and vehicle starts differ.
+
+    Each domain's test node sees only its own graph: the tube of its own seed (and energy),
+    a vehicle only where its own vehicle stands, one bridge's mission_status; and both
+    vehicles take off under their own bridge.
+    """
+    import rclpy
+    other = ros_domain
+    while other == ros_domain:
+        other = allocate_domain_id()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=other)
+    node_b = TestNode(context, f'test_node_b_{os.getpid()}')
+    try:
+        sides = {'a': (test_node, Observer(test_node), 0, -20.0),
+                 'b': (node_b, Observer(node_b), 1, -40.0)}
+        graphs = {}
+        for name, (_, _, seed, y) in sides.items():
+            monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_domain if name == 'a' else other))
+            graphs[name] = start_graph(launch, tmp_path / name, seed=seed,
+                                       sim_args=f'--start 0 {y} 0')
+        monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_domain))
+        wait_ready(*graphs.values())
+        for node, obs, _, _ in sides.values():
+            wait_until(lambda: obs.tubes and obs.vehicle is not None and obs.vehicle.link_alive,
+                       120, 'no tube or no vehicle')
+            call(node, '/mavlink_bridge/start_mission')
+        for name, (_, obs, seed, y) in sides.items():
+            obs.first(obs.states, 0.0, lambda s: s.armed and s.mode == 'OFFBOARD' and
+                      s.position.z > 10.0, 90, f'vehicle {name} did not take off')
+        energies = {}
+        for name, (_, obs, seed, y) in sides.items():
+            seeds = {m.seed for _, m in list(obs.tubes)}
+            energies[name] = {round(m.energy, 6) for _, m in list(obs.tubes)}
+            assert seeds == {seed}, f'{name} saw tubes of seeds {seeds}'
+            on_ground = [s for _, s in list(obs.states) if not s.armed and s.link_alive]
+            assert on_ground and all(abs(s.position.y - y) < 1.0 and abs(s.position.x) < 1.0
+                                     for s in on_ground), f'{name} saw another vehicle'
+            assert all(s.node == '/mavlink_bridge' for _, s in list(obs.status))
+            print(f'domain {name}: {len(obs.states)} vehicle states, all of the vehicle at '
+                  f'y = {y}; tube seed {seed}, energy {energies[name]}')
+        assert not energies['a'] & energies['b'], energies
+        for graph in graphs.values():
+            assert_exit_codes(graph.shutdown())
+    finally:
+        node_b.destroy()
+        context.try_shutdown()
+
+
+def test_lossy_link_mission_completes_within_los_target(ros_domain, tmp_path):
+    """
+    The whole mission over the fault proxy: 20 % loss, 50 ms latency, +-20 ms jitter each way.
+
+    `risouav mission` completes (route flown, landed, every process exit 0), the vehicle stays
+    in OFFBOARD along the whole sampled flight, the proxy really dropped about 20 % of the
+    datagrams, and the flight keeps LoS on both links for >= 99 % of its 10 Hz samples (the
+    node-graph target of issue 6).
+    """
+    out = tmp_path / 'mission'
+    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', '--link-loss',
+           '0.2', '--link-latency', '0.05', '--link-jitter', '0.02']
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        output, _ = proc.communicate(timeout=480)
+    finally:
+        stop_process_group(proc)
+    assert proc.returncode == 0, output[-5000:]
+    report = json.loads((out / 'mission.json').read_text())
+    assert report['completed'] and report['slots_flown'] >= 190, report.get('slots_flown')
+    assert all(code == 0 for code in report['exit_codes'].values()), report['exit_codes']
+    counts = re.findall(r'\[fault_proxy\] fault proxy counts (\{.*\})',
+                        (out / 'launch.log').read_text())
+    assert counts, 'the fault proxy did not run'
+    c = json.loads(counts[-1].replace("'", '"'))
+    loss = c['dropped'] / (c['up'] + c['down'] + c['dropped'])
+    with open(out / 'track.csv', newline='') as f:
+        modes = {row['mode'] for row in csv.DictReader(f)}
+    print(f"lossy link: {c['dropped']} of {c['up'] + c['down'] + c['dropped']} datagrams "
+          f"dropped ({100 * loss:.1f} %); LoS {100 * report['los_fraction']:.1f} % of "
+          f"{report['samples']} samples; modes {modes}; tracking p95 "
+          f"{report['tracking_error']['p95']:.2f} m")
+    assert 0.17 < loss < 0.23, c
+    assert modes == {'OFFBOARD'}, modes
+    assert report['los_fraction'] >= LOS_TARGET, report['los_fraction']

@@ -306,6 +306,11 @@ class McapRecorder(Node):
         except Exception as exc:  # a failing disk must be said, not swallowed
             self.write_error = exc
             print(f'mcap_recorder: writing failed: {exc}', file=sys.stderr, flush=True)
+            while not self._stop:  # and must not fill the memory: what arrives now is dropped
+                for _ in range(len(queue)):
+                    queue.popleft()
+                    self.dropped += 1
+                time.sleep(0.1)
 
     def stats(self):
         """Return the counts of received, written and dropped messages."""
@@ -318,7 +323,10 @@ class McapRecorder(Node):
     def _report(self):
         s = self.stats()
         level = 'ok' if not (s['dropped'] or s['seq_gaps'] or self.write_error) else 'warn'
-        self._diag.report(level, f'recording to {self.output}', file=self.output, **s)
+        text = f'recording to {self.output}'
+        if self.write_error is not None:
+            level, text = 'error', f'writing failed, recording stopped: {self.write_error}'
+        self._diag.report(level, text, file=self.output, **s)
 
     def drain(self, timeout=2.0):
         """
