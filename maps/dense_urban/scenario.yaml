@@ -28,7 +28,11 @@ route:
   mt_height: 1.5                   # ambulance antenna height above the street, m (our choice)
 
 uav:
-  start: [0.0, -20.0, 60.0]        # above the start crossing, in the street canyon
+  # Above the start crossing's edge (crossing = |x|, |y| <= 10), 8 m from the ambulance:
+  # from there both links hold down the first street while the UAV accelerates from hover
+  # behind the ambulance (from (0, -20), 10 m down the side street, the corner block hides
+  # the ambulance 15-30 m into its first leg: 2-4 % of the flight lost at every start).
+  start: [0.0, -8.0, 60.0]
   start_yaw: 0.0                   # rad, ENU (facing +x, along the first leg)
 
 limits:
@@ -37,11 +41,15 @@ limits:
   # W_max = pi/6 rad per slot (paper). Read as per Stage 2 slot of mean length
   # sum T / (K E) = 52.6 / 200 = 0.263 s, so w_max = 1.99 rad/s (the loader converts).
   w_max_per_slot: 0.5235987755982988
-  # acceleration limits of eq. (14): the paper leaves them out. 3 m/s^2 horizontal and
-  # 2 m/s^2 vertical are comfortable for a ~2 kg multirotor; 1 rad/s^2 yaw.
-  v_dot_max: 3.0
-  u_dot_max: 2.0
-  w_dot_max: 1.0
+  # acceleration limits of eq. (14): the paper leaves them out. A multirotor carrying a small
+  # RIS: PX4's default multicopter limits are MPC_ACC_HOR_MAX = 5 m/s^2, MPC_ACC_UP_MAX = 4
+  # and MPC_ACC_DOWN_MAX = 3 m/s^2; yaw accelerations of 6 rad/s^2 take a small fraction of a
+  # quadrotor's yaw authority. The vehicle of (1) moves only along its heading, so it must
+  # turn (W_max = 2 rad/s) at each street corner: with 1 rad/s^2 it lagged 10+ m and lost LoS
+  # for 4-23 % of the flight (bench/closed_loop.py); with these it keeps both links.
+  v_dot_max: 5.0
+  u_dot_max: 3.0
+  w_dot_max: 6.0
   z_min: 35.0                      # Z_min, m (paper)
   z_max: 130.0                     # Z_max, m (paper)
   clearance: 3.0                   # airframe radius 0.5 m + 2.5 m safety margin (our choice)
@@ -57,13 +65,12 @@ planner:
   # LoS robustness (ours, not the paper's; 0 = the paper's planner): LoS must also hold
   # from +-los_margin m along each axis around every pose (a tracking error that size keeps
   # both links), and Stage 1 edges keep LoS at the slot instants between route points.
-  # 3.0 raises the flown LoS fraction (bench/closed_loop.py) but with B = 20 and the
-  # Stage 1 retry's smaller radius it leaves unreachable Stage 2 steps: off until fixed.
-  los_margin: 0.0
+  # 3 m: the closed-loop tracking error's median is ~1 m, its p95 4-9 m at corners.
+  los_margin: 3.0
   # Stage 2 smoothness: weight (eq. (19) m^2 per m^2) of each step's departure from the
   # tube's corner-rounded centre line; makes the slot chain flyable under (14).
-  # 1000 measured in closed loop; with it run_stage2 still leaves unreachable steps: off.
-  smoothness: 0.0
+  # 1000 measured in closed loop (bench/closed_loop.py).
+  smoothness: 1000.0
 
 channel:
   p_bs_dbm: 30.0                   # P_BS (paper)

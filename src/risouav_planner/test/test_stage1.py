@@ -231,8 +231,16 @@ def test_candidates_record_why_they_were_rejected(dense):
         rej = [i for i, r in enumerate(c.reasons) if r == 'no_los_ru_mt']
         mt = scenario.route_points_3d[c.k]
         if rej:
-            assert not scenario.world.segments_clear(
-                c.positions[rej], np.broadcast_to(mt, (len(rej), 3))).any()
+            # with planner.los_margin = d the link must also hold from p +- d along each axis:
+            # a rejected pose has at least one of those seven segments blocked
+            d = scenario.planner.los_margin
+            offsets = np.vstack([np.zeros((1, 3)), np.eye(3) * d, -np.eye(3) * d]) \
+                if d > 0 else np.zeros((1, 3))
+            clear = np.ones(len(rej), dtype=bool)
+            for off in offsets:
+                clear &= scenario.world.segments_clear(
+                    c.positions[rej] + off, np.broadcast_to(mt, (len(rej), 3)))
+            assert not clear.any()
     assert sum(c.counts().get('overlap', 0) for c in tube.candidates) > 0
 
 

@@ -175,7 +175,11 @@ def test_two_base_stations_hand_over_to_the_best():
     scenario = load_scenario(MAPS / 'dense_urban')
     far = BaseStation('bs1', np.array([300.0, 175.0, 80.0]), 30.0)
     assert not scenario.world.inside(far.position[None])[0]
-    two = replace(scenario, base_stations=list(scenario.base_stations) + [far])
+    # the paper's exact-point LoS (los_margin 0): with the shipped 3 m margin this seed's tube
+    # ends 35 m above bs1, where the margin's offset poses do not all see it, and bs1 never
+    # serves; the serving and handover logic under test is the same with either
+    two = replace(scenario, base_stations=list(scenario.base_stations) + [far],
+                  planner=replace(scenario.planner, los_margin=0.0))
     rng = np.random.default_rng(3)
     tube = stage1.plan_tube(two, rng=rng, retries=2)
     traj = stage2.run_stage2(two, tube, rng, samples_per_slot=60)
