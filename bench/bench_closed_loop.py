@@ -34,6 +34,10 @@ def run():
                      'unit': '', 'target': '>= 0.99', 'settings': settings})
         rows.append({'figure': f'flown LoS fraction mean ({name})', 'value': float(np.mean(fr)),
                      'unit': '', 'target': '>= 0.99', 'settings': settings})
+        rows.append({'figure': f'flown min SNR ({name})',
+                     'value': min(float(np.min(f.snr_db)) for f in flights), 'unit': 'dB',
+                     'target': f'>= {scenario.channel.snr_min_db:g}',
+                     'settings': {'seeds': SEEDS}})
         for key, limit, label in (('v_h', lim.v_max, 'horizontal speed'),
                                   ('u', lim.u_max, 'vertical speed'),
                                   ('a_h', lim.v_dot_max, 'horizontal accel'),

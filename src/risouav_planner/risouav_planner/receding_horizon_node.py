@@ -106,7 +106,8 @@ class RecedingHorizonNode(Node):
         started = mt.route_time > 0.0 or mt.speed > 0.0
         uav = np.array([v.position.x, v.position.y, v.position.z])
         try:
-            cmd = self._rh.update(uav, v.yaw, mt.route_time, self._rate.rate, started)
+            cmd = self._rh.update(uav, v.yaw, mt.route_time, self._rate.rate, started,
+                                  now=self.get_clock().now().nanoseconds * 1e-9)
         except RisouavError as exc:
             self.get_logger().error(f'Stage 2 failed: {exc}')
             self._diag.report('error', f'Stage 2 failed: {exc}')
