@@ -19,6 +19,7 @@ import numpy as np
 
 os.environ.setdefault('MAVLINK20', '1')
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from risouav_bridge.mission import free_udp_port  # noqa: E402
 
 MEASURE_S = 5.0
 LATENCY_SAMPLES = 150
@@ -66,14 +67,6 @@ class Relay:
         self.sock.close()
 
 
-def _free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(('127.0.0.1', 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _wait_line(proc, text, timeout):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -94,7 +87,7 @@ def measure(rate, with_latency):
     from risouav_msgs.msg import MissionStatus, Setpoint
     domain = 150 + (os.getpid() + int(rate)) % 50
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    bridge_port = _free_port()
+    bridge_port = free_udp_port()
     relay = Relay(bridge_port)
     procs = []
     ctx = rclpy.Context()

@@ -11,12 +11,12 @@ autopilot on a real UAV.
 import json
 import os
 import shutil
-import socket
 import subprocess
 import threading
 import uuid
 
 import pytest
+from risouav_bridge.mission import free_udp_port
 
 from launch_testing_risouav import stop_process_group
 
@@ -30,12 +30,6 @@ pytestmark = [
 ]
 
 
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def container():
     assert shutil.which('buildah'), 'buildah missing: run docker/build_image.sh first'
@@ -47,7 +41,7 @@ def container():
 
 
 def test_graph_on_host_flies_the_vehicle_in_the_container(container, tmp_path, ros_domain):
-    port = free_port()
+    port = free_udp_port()
     sim = subprocess.Popen(
         ['buildah', 'run', '--isolation', 'chroot', '--network', 'host', container, '--',
          '/opt/risouav/docker/entrypoint.sh', 'risouav_sim', '--connection',

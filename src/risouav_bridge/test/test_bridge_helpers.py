@@ -2,23 +2,14 @@
 
 import os
 import signal
-import socket
 import subprocess
 import threading
 import time
 
 import pytest
+from risouav_bridge.mission import free_udp_port
 
 _DOMAIN_BASE = 101
-
-
-def free_udp_port():
-    """Return a UDP port on 127.0.0.1 that nobody uses right now."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(('127.0.0.1', 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def unique_domain():
