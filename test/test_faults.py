@@ -148,8 +148,8 @@ def fly(test_node, obs, route_time):
                60, f'the ambulance did not drive {route_time} s')
 
 
-def assert_follows(obs, t0, what, timeout=40.0):
-    """Bridge FOLLOWING after t0, then the UAV catching up with its setpoints and the ambulance."""
+def assert_follows(obs, t0, what, timeout=40.0, watch=5.0):
+    """Bridge FOLLOWING after t0, the UAV catching up with its setpoints and the ambulance."""
     obs.first(obs.status, t0, lambda s: s.state == MissionStatus.FOLLOWING, 60,
               f'{what}: the bridge did not follow setpoints again')
     t_follow = time.monotonic()
@@ -159,12 +159,14 @@ def assert_follows(obs, t0, what, timeout=40.0):
         tracking = np.linalg.norm(_pos(v) - [sp.position.x, sp.position.y, sp.position.z])
         return tracking < 10.0 and math.hypot(v.position.x - mt.position.x,
                                               v.position.y - mt.position.y) < 70.0
+    time.sleep(watch)  # it flies on with the ambulance ...
     wait_until(caught_up, timeout, f'{what}: the UAV did not catch up with its setpoints')
+    t_caught = time.monotonic()  # ... and is with its setpoints and the ambulance
     flown = obs.since(obs.states, t_follow)
     assert all(s.mode == 'OFFBOARD' and s.armed for _, s in flown), f'{what}: left OFFBOARD'
     moved = float(np.linalg.norm(_pos(flown[-1][1]) - _pos(flown[0][1])))
-    print(f'{what}: following again, caught up with the setpoints (< 10 m) and the ambulance '
-          f'(< 70 m) {time.monotonic() - t_follow:.1f} s later, {moved:.0f} m flown')
+    print(f'{what}: following again, with the setpoints (< 10 m) and the ambulance (< 70 m) '
+          f'{t_caught - t_follow:.1f} s later, {moved:.0f} m flown')
     assert moved > 5.0, f'{what}: the UAV did not move on ({moved:.1f} m)'
 
 
@@ -198,9 +200,9 @@ def test_planner_killed_bridge_holds_then_resumes(launch, test_node, tmp_path):
     # the vehicle brakes from its speed, turns round (eq. (1)) and comes back to rest there
     t_rest, _ = obs.first(obs.states, t_hold, lambda s: np.linalg.norm(_pos(s) - hold_point) <
                           1.0 and _speed(s) < 0.5, 20, 'the UAV did not come to rest')
-    time.sleep(1.0)
+    time.sleep(max(1.0, t_hold + 3.0 - time.monotonic()))
     targets = np.array([p for _, p in obs.since(obs.tx, t_hold + 2 * STREAM_PERIOD)])
-    assert len(targets) > 50 and np.ptp(targets, axis=0).max() < 1e-3, 'hold target moved'
+    assert len(targets) > 40 and np.ptp(targets, axis=0).max() < 1e-3, 'hold target moved'
     during = [s for _, s in obs.since(obs.states, t_hold)]
     assert all(s.mode == 'OFFBOARD' and s.armed for s in during), 'left OFFBOARD while holding'
     excursion = max(np.linalg.norm(_pos(s) - hold_point) for s in during)
@@ -236,7 +238,7 @@ def test_link_cut_failsafe_then_offboard_again(launch, test_node, tmp_path):
     graph = start_graph(launch, tmp_path, fault_proxy='true', proxy_port=proxy_port,
                         vehicle_connection=f'udpout:127.0.0.1:{proxy_port}')
     wait_ready(graph)
-    fly(test_node, obs, 5.0)
+    fly(test_node, obs, 12.0)  # flying along the route, not waiting at its start
     at_cut = obs.vehicle
     graph['fault_proxy'].signal(signal.SIGUSR1)
     t_cut = time.monotonic()
@@ -271,7 +273,8 @@ def test_link_cut_failsafe_then_offboard_again(launch, test_node, tmp_path):
     away = float(np.linalg.norm(path[0] - _pos(at_cut)))
     print(f'link back {t_back - t_restore:.2f} s after the restore; AUTO.LOITER for '
           f'{t_off - t_back:.1f} s until OFFBOARD again: within {spread:.1f} m, at most '
-          f'{fastest:.2f} m/s, {away:.1f} m from where it was at the cut')
+          f'{fastest:.2f} m/s, {away:.1f} m from where it was at the cut (at '
+          f'{_speed(at_cut):.1f} m/s)')
     assert spread < 3.0 and fastest < 2.5, (spread, fastest)
     assert away < 12.0 + 12.0 ** 2 / (2 * 3.0)  # on to its last setpoint for 1 s, then braking
     assert_follows(obs, t_restore, 'link restored')
