@@ -770,7 +770,7 @@ def _explain(scenario, problem, model, sol, cands, lost=None):
 
 
 def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries=0,
-              overlap='all', grow=2.0, shrink=0.75, edge_los_points=None):
+              overlap='all', grow=2.0, shrink=None, edge_los_points=None):
     """
     Stage 1, Table I: the energy-efficient, LoS-secured tube path.
 
@@ -781,7 +781,9 @@ def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries
     radius r do not overlap an accepted sphere (overlap='all' as in the paper, 'point' only
     within the same route point, 'none'). Rows 6-12: the exact DP (solve_chains) instead of the
     paper's enumeration, same optimum. On failure, with retries=N, retry up to N times with
-    grow x the samples and draws and shrink x the radius; then raise RisouavError naming the
+    grow x the samples and draws and shrink x the radius (default 0.75; 1, the radius kept,
+    when planner.los_margin > 0: the margin already thins Stage 2's slot samples, and a smaller
+    sphere leaves too few of them to chain within V_max); then raise RisouavError naming the
     route point or segment and the constraint that leaves no valid chain. edge_los_points:
     LoS instants checked inside each edge (see _collision_masks; default E - 1 when the
     scenario sets planner.los_margin > 0, the LoS-robust planner, else 0 as in the paper). The
@@ -800,6 +802,8 @@ def plan_tube(scenario, route=None, rng=None, start=None, progress=None, retries
     start_pos = np.asarray(start[0], float).reshape(3)
     start_yaw = float(start[1])
     say = progress or (lambda msg: None)
+    if shrink is None:
+        shrink = 1.0 if scenario.planner.los_margin > 0 else 0.75
     if edge_los_points is None:
         edge_los_points = (scenario.planner.slots_per_segment - 1
                            if scenario.planner.los_margin > 0 else 0)

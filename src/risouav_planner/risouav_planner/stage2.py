@@ -470,11 +470,36 @@ def prepare_slots(scenario, tube, route, rng, samples_per_slot=None):
             i = i0
             continue
         i += 1
+    _drop_dead_ends(cands, times, lim)
     for g in range(len(tt)):
         tube.slot_cache[('slot', g, b, _route_key(route))] = cands[g + 1]
         if g > 0:
             _grid_pair(scenario, tube, route, g, b, cands[g].positions, cands[g + 1].positions)
     return time.perf_counter() - t0
+
+
+def _drop_dead_ends(cands, times, lim):
+    """
+    Keep only the samples from which some chain of reachable samples goes on to the last slot.
+
+    A receding horizon sees E slots ahead: a chain that is optimal within them can end in a
+    sample from which no later slot is reachable (LoS lost where the reachable samples are),
+    and the committed plan then breaks V_max a horizon later. A backward pass over the slots
+    marks the samples with a way to the end; the others are dropped (a slot where none has one
+    keeps all its samples, and the pass restarts from it). cands[0] (the start) is kept.
+    """
+    alive = np.ones(len(cands[-1].positions), dtype=bool)
+    for i in range(len(cands) - 2, 0, -1):
+        mat = reachable(cands[i].positions, cands[i + 1].positions, times[i + 1] - times[i],
+                        lim.v_max, lim.u_max)
+        ok = (mat & alive[None, :]).any(axis=1) if alive.any() else np.zeros(len(mat), bool)
+        if ok.any() and not ok.all():
+            c = cands[i]
+            cands[i] = SlotCandidates(c.positions[ok], c.cost[ok], c.bs_index[ok], c.snr[ok],
+                                      c.drawn)
+            alive = np.ones(int(ok.sum()), dtype=bool)
+        else:
+            alive = np.ones(len(cands[i].positions), dtype=bool)
 
 
 def _mt_at(scenario, route, t):
