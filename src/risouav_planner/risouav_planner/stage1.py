@@ -647,6 +647,8 @@ def _sample_point(scenario, rng, k, mt, q_target, radius, max_draws, accepted_sp
         yaw = rng.uniform(-np.pi, np.pi, n)
         p = np.column_stack([centre[0] + rad * np.cos(ang), centre[1] + rad * np.sin(ang), z])
         chk = check_poses(scenario, p, mt)
+        if pl.los_margin > 0:  # few poses pass (11) with the margin: check more per call
+            batch = min(2 * batch, 512)
         for i in range(n):
             code = int(chk.reason[i])
             if code == 0 and overlap != 'none':

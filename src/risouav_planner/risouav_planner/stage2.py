@@ -540,6 +540,7 @@ def _dp_cached(start, cands, dts, pair_mats, v_max, u_max, ref_steps=None, smoot
         return horizon_dp(start, pos, cost, dts, v_max, u_max, ref_steps, smoothness)
     best = np.zeros(1)
     back = []
+    reached = np.ones(h, dtype=bool)
     for s in range(h):
         pair = (_pair_cost(np.asarray(start, float).reshape(1, 3), pos[0], dts[0], v_max,
                            u_max, None if ref_steps is None else ref_steps[0], smoothness)
@@ -548,7 +549,15 @@ def _dp_cached(start, cands, dts, pair_mats, v_max, u_max, ref_steps=None, smoot
         arg = np.argmin(tot, axis=0)
         new = tot[arg, np.arange(len(pos[s]))]
         if not np.isfinite(new).any():
-            return horizon_dp(start, pos, cost, dts, v_max, u_max, ref_steps, smoothness)
+            if s > 0:
+                return horizon_dp(start, pos, cost, dts, v_max, u_max, ref_steps, smoothness)
+            # the UAV is out of reach of slot 0 (behind the plan): as horizon_dp does, catch
+            # up by the quickest candidate and run the cached DP on from it
+            j0 = int(np.argmin(required_time(np.asarray(start, float).reshape(3), pos[0],
+                                             v_max, u_max)))
+            new = np.full(len(pos[0]), np.inf)
+            new[j0] = 0.0
+            reached[0] = False
         back.append(arg)
         best = new + cost[s]
     idx = np.empty(h, dtype=int)
@@ -556,7 +565,7 @@ def _dp_cached(start, cands, dts, pair_mats, v_max, u_max, ref_steps=None, smoot
     for s in range(h - 1, -1, -1):
         idx[s] = j
         j = int(back[s][j])
-    return idx, np.ones(h, dtype=bool)
+    return idx, reached
 
 
 def solve_horizon(scenario, tube, route, uav_position, route_time, rng, horizon_slots=None,
