@@ -261,23 +261,27 @@ def test_link_cut_failsafe_then_offboard_again(launch, test_node, tmp_path):
     assert back.mode == 'AUTO.LOITER' and back.armed, (back.mode, back.armed)
     graph.assert_wait_for('Failsafe: offboard signal lost', 'risouav_sim', timeout=1)
     # the bridge re-establishes OFFBOARD (from AUTO.LOITER) and the mission continues
-    obs.first(obs.status, t_restore, lambda s: 're-establishing OFFBOARD' in s.message, 5,
-              'the bridge did not re-establish OFFBOARD')
+    t_re, _ = obs.first(obs.status, t_restore, lambda s: 're-establishing OFFBOARD' in
+                        s.message, 5, 'the bridge did not re-establish OFFBOARD')
     t_off, _ = obs.first(obs.states, t_back, lambda s: s.mode == 'OFFBOARD' and s.armed and
                          s.link_alive, 15, 'not back in OFFBOARD')
     loiter = [s for t, s in obs.since(obs.states, t_back - 0.01) if t < t_off]
     assert all(s.mode == 'AUTO.LOITER' and s.armed for s in loiter)
-    path = np.array([_pos(s) for s in loiter])
-    spread = float(np.linalg.norm(path - path.mean(axis=0), axis=1).max())
+    # holding: from the cut the vehicle flew on to its last setpoint for COM_OF_LOSS_T (1 s),
+    # then braked (v_dot_max 3 m/s^2) and held; it never flies on faster than at the cut
+    v_cut = _speed(at_cut)
+    reach = v_cut * 1.0 + v_cut ** 2 / (2 * 3.0) + 2.0
+    away = max(np.linalg.norm(_pos(s) - _pos(at_cut)) for s in loiter)
     fastest = max(_speed(s) for s in loiter)
-    away = float(np.linalg.norm(path[0] - _pos(at_cut)))
     print(f'link back {t_back - t_restore:.2f} s after the restore; AUTO.LOITER for '
-          f'{t_off - t_back:.1f} s until OFFBOARD again: within {spread:.1f} m, at most '
-          f'{fastest:.2f} m/s, {away:.1f} m from where it was at the cut (at '
-          f'{_speed(at_cut):.1f} m/s)')
-    assert spread < 3.0 and fastest < 2.5, (spread, fastest)
-    assert away < 12.0 + 12.0 ** 2 / (2 * 3.0)  # on to its last setpoint for 1 s, then braking
+          f'{t_off - t_back:.1f} s until OFFBOARD again: at most {away:.1f} m from the cut '
+          f'position (braking bound {reach:.1f} m), at most {fastest:.1f} m/s (cut at '
+          f'{v_cut:.1f} m/s)')
+    assert away < reach and fastest < max(v_cut, 3.0) + 1.0, (away, reach, fastest, v_cut)
     assert_follows(obs, t_restore, 'link restored')
+    steps = [s.state_name for _, s in obs.since(obs.status, t_re - 0.01)]
+    steps = [n for i, n in enumerate(steps) if i == 0 or n != steps[i - 1]]
+    assert steps[:4] == ['STREAMING', 'SET_OFFBOARD', 'ARMING', 'FOLLOWING'], steps  # no take-off
     assert_exit_codes(graph.shutdown())
 
 

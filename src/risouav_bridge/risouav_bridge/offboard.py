@@ -184,6 +184,7 @@ class OffboardSequence:
         self.stale = False
         self.resume = False  # a mission interrupted by a lost link, resumed when it returns
         self.failsafe_from = None  # the step a FAILSAFE interrupted
+        self.airborne = False  # the sequence began with the vehicle in the air
         self.counters = {'setpoints': 0, 'setpoints_invalid': 0, 'setpoints_clamped': 0,
                          'setpoints_stale': 0, 'commands_sent': 0}
         self.transitions = []
@@ -221,6 +222,9 @@ class OffboardSequence:
     def _begin(self, now, vehicle, why=''):
         self._capture_hold(vehicle)
         self.takeoff_z = None
+        # resumed in flight: no take-off after arming (decided now: a vehicle armed on the
+        # ground lifts off towards the streamed position before its arming is confirmed)
+        self.airborne = vehicle.landed_state == px4.MAV_LANDED_STATE_IN_AIR
         self._goto(STREAMING, now, (why + ': ' if why else '') +
                    'streaming the current position before OFFBOARD')
 
@@ -402,7 +406,7 @@ class OffboardSequence:
         return out
 
     def _start_takeoff(self, now, vehicle):
-        if vehicle.landed_state == px4.MAV_LANDED_STATE_IN_AIR:  # resumed in the air
+        if self.airborne:
             self._goto(FOLLOWING, now, 'in the air: following setpoints')
             return
         z = self.first_setpoint_z if self.first_setpoint_z is not None \
