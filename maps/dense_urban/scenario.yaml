@@ -46,7 +46,9 @@ limits:
   # and MPC_ACC_DOWN_MAX = 3 m/s^2; yaw accelerations of 6 rad/s^2 take a small fraction of a
   # quadrotor's yaw authority. The vehicle of (1) moves only along its heading, so it must
   # turn (W_max = 2 rad/s) at each street corner: with 1 rad/s^2 it lagged 10+ m and lost LoS
-  # for 4-23 % of the flight (bench/closed_loop.py); with these it keeps both links.
+  # for 4-23 % of the flight (bench/closed_loop.py); with these (and los_margin, smoothness
+  # below) the flown LoS fraction is >= 0.998 on seeds 0-4, on time and 20 % late with a 5 s
+  # stop at R[3].
   v_dot_max: 5.0
   u_dot_max: 3.0
   w_dot_max: 6.0
