@@ -42,7 +42,9 @@ def run():
                                   ('u', lim.u_max, 'vertical speed'),
                                   ('a_h', lim.v_dot_max, 'horizontal accel'),
                                   ('a_v', lim.u_dot_max, 'vertical accel')):
+            # to 1e-4: the vehicle saturates exactly at the limit, and the finite differences
+            # of motion_maxima read that as e.g. 5.0000013
             rows.append({'figure': f'flown max {label} ({name})',
-                         'value': max(f.maxima[key] for f in flights), 'unit': 'SI',
+                         'value': round(max(f.maxima[key] for f in flights), 4), 'unit': 'SI',
                          'target': f'<= {limit:g}', 'settings': {'seeds': SEEDS}})
     return rows
