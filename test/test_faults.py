@@ -24,6 +24,7 @@ from launch_testing_risouav import assert_exit_codes, stop_process_group, TestNo
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 import pytest
+from rclpy.serialization import deserialize_message
 from risouav_bridge import px4
 from risouav_bridge.mcap_io import read_log
 from risouav_bridge.mission import free_udp_port, launch_file_path
@@ -216,8 +217,9 @@ def test_planner_killed_bridge_holds_then_resumes(launch, test_node, tmp_path):
     graph.assert_wait_for('ready', 'receding_horizon', timeout=60)
     t_sp, sp = obs.first(obs.setpoints, t_restart, lambda m: True, 60, 'no setpoint after restart')
     mt_time = [r for t, r in obs.ambulance_times if t <= t_sp][-1]
-    print(f'restarted planner: first setpoint for route time {sp.route_time:.1f} s (segment '
-          f'{sp.segment}); the ambulance was at {mt_time:.1f} s')
+    print(f'restarted planner: first setpoint {t_sp - t_restart:.1f} s after the restart, for '
+          f'route time {sp.route_time:.1f} s (segment {sp.segment}); the ambulance was at '
+          f'{mt_time:.1f} s; ' + graph.assert_wait_for('following tube', 'receding_horizon', 1))
     assert abs(sp.route_time - mt_time) < 2.0, (sp.route_time, mt_time)
     assert_follows(obs, t_restart, 'planner restarted')
     assert_exit_codes(graph.shutdown())
@@ -349,8 +351,9 @@ def _recover(bag, out):
 
 
 def _assert_complete_until(log, end_ns, what):
-    """Telemetry in the log runs without a gap up to within flush_interval (1 s) of end_ns."""
-    states = [r.log_time for r in log.records if r.channel.topic == '/vehicle_state']
+    """Telemetry in the log runs from the link up without a gap to within 1 s of end_ns."""
+    states = [r.log_time for r in log.records if r.channel.topic == '/vehicle_state' and
+              deserialize_message(r.data, VehicleState).link_alive]
     assert states, f'{what}: no vehicle_state recorded'
     assert {'/tube_path', '/mission_status', '/mavlink/raw'} <= set(log.channels), what
     gaps = np.diff(states) / 1e9
