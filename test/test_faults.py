@@ -121,7 +121,7 @@ def call(test_node, service, timeout=20.0):
 
 
 def start_graph(launch, tmp_path, **arguments):
-    """Start the mission launch file on dense_urban and wait until every process is ready."""
+    """Start the mission launch file on dense_urban (record to tmp_path/bag); see wait_ready."""
     args = dict(scenario=SCENARIO, mavlink_port=free_udp_port(), record=tmp_path / 'bag',
                 seed=0)
     args.update(arguments)
