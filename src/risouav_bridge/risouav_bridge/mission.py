@@ -27,6 +27,8 @@ from risouav_planner.errors import RisouavError
 from risouav_planner.ros_util import BackgroundNode
 
 LAUNCH_FILE = 'mission.launch.yaml'
+# Processes whose loss does not endanger the flight: the mission flies on and reports them.
+NONCRITICAL = ('mcap_recorder',)
 TRACK_COLUMNS = ['t', 'x', 'y', 'z', 'yaw', 'mt_x', 'mt_y', 'bs', 'los_bsru', 'los_rumt',
                  'los_bsmt', 'snr_db', 'snr_db_reported', 'route_time', 'segment', 'slot',
                  'vx', 'vy', 'vz', 'mode', 'setpoint_x', 'setpoint_y', 'setpoint_z', 'time_boot']
@@ -228,15 +230,21 @@ def run_mission(ns):
             raise MissionError(f'ambulance did not start: {why}')
         print('following the ambulance', flush=True)
         last = 0.0
+        lost = report.setdefault('processes_lost', [])
         deadline = time.monotonic() + ns.timeout
         while True:
             with monitor.lock:
                 done = monitor.ambulance is not None and monitor.ambulance.finished
             if done:
                 break
-            dead = [n for n in launch.exited()]
+            dead = [n for n in launch.exited() if n not in NONCRITICAL]
             if dead:
                 raise MissionError(f'process exited mid-mission: {dead}')
+            for name in launch.exited():
+                if name in NONCRITICAL and name not in lost:
+                    lost.append(name)
+                    print(f'warning: {name} exited (code {launch[name].returncode}); the '
+                          f'mission flies on', flush=True)
             if time.monotonic() > deadline:
                 raise MissionError('the ambulance did not finish its route in time')
             if time.monotonic() - last >= ns.progress_interval:

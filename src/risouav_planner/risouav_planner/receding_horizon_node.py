@@ -6,6 +6,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.time import Time
 from risouav_msgs.msg import AmbulanceState, MissionStatus, Setpoint, TubePath, VehicleState
 from risouav_msgs.msg import MapRoute as MapRouteMsg
 from nav_msgs.msg import Path
@@ -14,6 +15,10 @@ from risouav_planner.conversions import nav_path, point, route_from_msg, tube_pl
 from risouav_planner.errors import RisouavError
 from risouav_planner.receding import ProgressRate, RecedingHorizon
 from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, scenario_parameters
+
+
+# Ambulance reports older than this are not planned from (it reports at 10 Hz).
+STALE_AMBULANCE_S = 0.5
 
 
 class RecedingHorizonNode(Node):
@@ -103,6 +108,13 @@ class RecedingHorizonNode(Node):
                 self._diag.report('ok', f'waiting for {", ".join(missing)}')
             return
         v, mt = self._vehicle, self._mt
+        age = (self.get_clock().now() - Time.from_msg(mt.header.stamp)).nanoseconds * 1e-9
+        if age > STALE_AMBULANCE_S:
+            # e.g. reports queued while a new tube's slots were being sampled: planning from
+            # them would resume from where the ambulance was, not where it is
+            if self._ticks % 10 == 1:
+                self._diag.report('warn', f'ambulance report {age:.1f} s old: waiting')
+            return
         started = mt.route_time > 0.0 or mt.speed > 0.0
         uav = np.array([v.position.x, v.position.y, v.position.z])
         try:
