@@ -402,4 +402,4 @@ class MavlinkBridge(Node):
 
 def main(args=None):
     """Entry point of the mavlink_bridge executable."""
-    return run_node(MavlinkBridge, args, threads=3)
+    return run_node(MavlinkBridge, args, threads=1)
