@@ -304,15 +304,22 @@ def evaluate_flight(scenario, rows, setpoints, tube, out):
         w.writeheader()
         for r in rows:
             w.writerow({k: (f'{v:.4f}' if isinstance(v, float) else v) for k, v in r.items()})
-    # Slots: the flight samples that belong to each setpoint slot.
-    seg = np.array([r['segment'] for r in rows])
-    slot = np.array([r['slot'] for r in rows])
-    keys = sorted({(int(a), int(b)) for a, b in zip(seg, slot) if a > 0})
+    # Slots: Stage 2's grid of E slots per segment on the route's schedule; a flight sample
+    # belongs to the slot whose window (t[g-1], t[g]] holds the ambulance's route time then,
+    # so that a slot counts as flown from the telemetry, whatever labels the setpoints carried.
+    e = scenario.planner.slots_per_segment
+    sched = scenario.route.times
+    grid = np.concatenate([sched[k - 1] + np.arange(1, e + 1) / e * (sched[k] - sched[k - 1])
+                           for k in range(1, len(sched))])
+    rt = np.array([r['route_time'] for r in rows])
+    g = np.searchsorted(grid, rt, side='left')
     slot_snr = []
-    for k, e in keys:
-        sel = (seg == k) & (slot == e)
-        slot_snr.append({'k': k, 'slot': e, 'snr_db_min': float(np.min(links['snr_db'][sel])),
+    for gi in sorted(set(int(x) for x in g[(rt > 0) & (g < len(grid))])):
+        sel = g == gi
+        slot_snr.append({'k': gi // e + 1, 'slot': gi % e + 1,
+                         'snr_db_min': float(np.min(links['snr_db'][sel])),
                          'los': bool(np.all(both[sel]))})
+    keys = slot_snr
     # Motion on the autopilot's own clock (time_boot), where it is reported.
     clock = tb if np.all(np.diff(tb) > 0) else t
     maxima = motion_maxima(clock, uav, vel, yaws=[r['yaw'] for r in rows])
