@@ -61,7 +61,6 @@ class MissionMonitor(BackgroundNode):
         self.link = None
         self.setpoint = None
         self.tube = None
-        self.setpoints = []
         self.rows = []
         self.sampling = False
         self.t0 = None
@@ -69,7 +68,7 @@ class MissionMonitor(BackgroundNode):
         n.create_subscription(VehicleState, 'vehicle_state', self._set('vehicle'), 10)
         n.create_subscription(AmbulanceState, 'ambulance/state', self._set('ambulance'), 10)
         n.create_subscription(LinkQuality, 'link_quality', self._set('link'), 10)
-        n.create_subscription(Setpoint, 'setpoint', self._on_setpoint, 50)
+        n.create_subscription(Setpoint, 'setpoint', self._set('setpoint'), 50)
         n.create_subscription(TubePath, 'tube_path', self._set('tube'), LATCHED_QOS)
         n.create_timer(1.0 / sample_rate, self._sample)
 
@@ -78,13 +77,6 @@ class MissionMonitor(BackgroundNode):
             with self.lock:
                 setattr(self, name, msg)
         return cb
-
-    def _on_setpoint(self, msg):
-        with self.lock:
-            self.setpoint = msg
-            if self.sampling:
-                self.setpoints.append((self.now() - self.t0, msg.segment, msg.slot,
-                                       msg.position.x, msg.position.y, msg.position.z))
 
     def now(self):
         """Monitor clock in seconds."""
@@ -265,20 +257,20 @@ def run_mission(ns):
     finally:
         codes = launch.shutdown()
         if monitor is not None:
-            rows, setpoints, tube = monitor.rows, monitor.setpoints, monitor.tube
+            rows, tube = monitor.rows, monitor.tube
             monitor.destroy()
         else:
-            rows, setpoints, tube = [], [], None
+            rows, tube = [], None
         context.try_shutdown()
         log.close()
         report['exit_codes'] = codes
         report['record'] = record
         report['runtime_s'] = time.monotonic() - started
-    report.update(evaluate_flight(scenario, rows, setpoints, tube, ns.out))
+    report.update(evaluate_flight(scenario, rows, tube, ns.out))
     return report
 
 
-def evaluate_flight(scenario, rows, setpoints, tube, out):
+def evaluate_flight(scenario, rows, tube, out):
     """Metrics of the flight from its 10 Hz samples; writes track.csv and the figures."""
     from risouav_planner import energy as energy_model
     from risouav_planner.flight_check import link_samples, motion_maxima, percentile_summary
@@ -319,7 +311,6 @@ def evaluate_flight(scenario, rows, setpoints, tube, out):
         slot_snr.append({'k': gi // e + 1, 'slot': gi % e + 1,
                          'snr_db_min': float(np.min(links['snr_db'][sel])),
                          'los': bool(np.all(both[sel]))})
-    keys = slot_snr
     # Motion on the autopilot's own clock (time_boot), where it is reported.
     clock = tb if np.all(np.diff(tb) > 0) else t
     maxima = motion_maxima(clock, uav, vel, yaws=[r['yaw'] for r in rows])
@@ -329,7 +320,7 @@ def evaluate_flight(scenario, rows, setpoints, tube, out):
     lim = scenario.limits
     joules = float(energy_model.propulsion_energy(uav, clock))
     result.update({
-        'slots_flown': len(keys),
+        'slots_flown': len(slot_snr),
         'samples': len(rows),
         'duration_s': float(t[-1] - t[0]),
         'los_fraction': float(np.mean(both)),
