@@ -408,6 +408,10 @@ def prepare_slots(scenario, tube, route, rng, samples_per_slot=None):
     """
     from risouav_planner.stage1 import check_poses
     t0 = time.perf_counter()
+    # the samples come from rng: a tube prepared again starts afresh (not from the samples and
+    # transition matrices cached by the last preparation), so that tube and seed fix the slots
+    for key in [k for k in tube.slot_cache if k[0] in ('slot', 'pair', 'offsets')]:
+        del tube.slot_cache[key]
     b = int(samples_per_slot or scenario.planner.samples_per_slot)
     lim = scenario.limits
     _, _, tt, cc = slot_grid(tube, scenario.planner.slots_per_segment)
