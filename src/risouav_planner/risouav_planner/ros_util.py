@@ -18,14 +18,18 @@ LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
           'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
 
 
-def run_node(node_factory, args=None, threads=2):
-    """Init rclpy, spin the node, and shut down quietly on SIGINT/SIGTERM (Jazzy main())."""
+def run_node(node_factory, args=None, threads=1):
+    """
+    Init rclpy, spin the node, and shut down quietly on SIGINT/SIGTERM (Jazzy main()).
+
+    One thread by default: no node's callback blocks (planning runs on worker threads), and
+    rclpy's MultiThreadedExecutor costs a core's worth of CPU at 100 Hz of /clock.
+    """
     rclpy.init(args=args)
     node = None
     code = 0
     try:
         node = node_factory()
-        # one thread: the lightest executor, for nodes whose callbacks never block
         executor = (SingleThreadedExecutor() if threads == 1
                     else MultiThreadedExecutor(num_threads=threads))
         executor.add_node(node)
