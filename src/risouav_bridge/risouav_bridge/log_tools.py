@@ -1,5 +1,5 @@
 """
-`risouav log info|export|plot|recover FILE`: inspect, decode, plot and repair flight logs.
+`risouav log info|export|plot|recover|reproduce FILE`: inspect, decode, plot, repair, re-plan.
 
 All commands accept an MCAP file or a rosbag2 bag directory and read it by linear scan, so
 they work on a file a killed recorder left behind (its problem is reported with its offset).
@@ -170,8 +170,10 @@ def plot(log, out_dir):
     plt.close(fig)
     written.append(path)
 
-    # Fig. 6(d): the reference path (Stage 2 setpoints) and the flown path.
-    _, ref = _series(log, 'setpoint', lambda m: (m.position.x, m.position.y, m.position.z))
+    # Fig. 6(d) and 7(b), drawn as `risouav mission` draws them
+    from risouav_bridge.mission_figures import draw_fig6d, draw_fig7b
+    tsp, ref = _series(log, 'setpoint', lambda m: (
+        m.position.x, m.position.y, m.position.z, m.segment, m.slot))
     _, flown = _series(log, 'vehicle_pose', lambda m: (
         m.pose.position.x, m.pose.position.y, m.pose.position.z))
     if not flown:
@@ -179,49 +181,41 @@ def plot(log, out_dir):
             m.position.x, m.position.y, m.position.z))
     _, tube = _series(log, 'tube_path', lambda m: [(s.center.x, s.center.y, s.center.z)
                                                    for s in m.spheres])
-    _, mt = _series(log, 'ambulance/state', lambda m: (m.position.x, m.position.y, 0.0))
-    fig = plt.figure(figsize=(8, 7))
-    ax = fig.add_subplot(projection='3d')
-    for pts, style, label in ((ref, 'g-', 'reference path (Stage 2 setpoints)'),
-                              (flown, 'b-', 'flown UAV path'),
-                              (mt, 'k--', 'ambulance (MT)'),
-                              (tube[-1] if tube else [], 'go', 'tube path spheres (Stage 1)')):
-        if pts:
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], [p[2] for p in pts], style,
-                    label=label, alpha=0.8)
-    ax.set_xlabel('x east (m)')
-    ax.set_ylabel('y north (m)')
-    ax.set_zlabel('z up (m)')
-    ax.set_title('Fig. 6(d): reference and flown path')
-    ax.legend(loc='upper left', fontsize='small')
-    path = os.path.join(out_dir, 'fig6d_path.png')
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    written.append(path)
-
-    # Fig. 7(b): SNR per trajectory slot, the link quality nearest in time to each setpoint.
-    tsp, slots = _series(log, 'setpoint', lambda m: (m.segment, m.slot))
-    fig, ax = plt.subplots(figsize=(8, 4))
-    values = []
-    if tq:
-        import bisect
-        for t in tsp:
-            i = min(max(bisect.bisect_left(tq, t), 0), len(tq) - 1)
-            if i > 0 and abs(tq[i - 1] - t) < abs(tq[i] - t):
-                i -= 1
-            values.append(snr[i][0])
-    ax.plot(range(1, len(values) + 1), values, 'b.-', label='SNR of the slot')
-    if snr:
-        ax.axhline(snr[0][1], color='r', linestyle='--', label='SNR_min')
-    ax.set_xlabel('trajectory slot')
-    ax.set_ylabel('SNR (dB)')
-    ax.set_title('Fig. 7(b): SNR for the trajectory slots')
-    ax.legend(loc='best')
-    path = os.path.join(out_dir, 'fig7b_snr_slots.png')
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    written.append(path)
+    tmt, mt = _series(log, 'ambulance/state', lambda m: (m.position.x, m.position.y,
+                                                         m.finished))
+    arrived = next((t for t, m in zip(tmt, mt) if m[2]), None)
+    mt = [m[:2] for m in mt]
+    written.append(draw_fig6d(os.path.join(out_dir, 'fig6d_path.png'), flown,
+                              [r[:3] for r in ref], mt, tube[-1] if tube else None))
+    _, los = _series(log, 'link_quality', lambda m: m.los_bsru and m.los_rumt)
+    written.append(draw_fig7b(os.path.join(out_dir, 'fig7b_snr_slots.png'),
+                              slot_minima(tsp, [r[3:] for r in ref], tq,
+                                          [s[0] for s in snr], los, arrived),
+                              snr[0][1] if snr else None))
     return written
+
+
+def slot_minima(t_setpoints, labels, t_link, snr_db, los, until=None):
+    """
+    Per trajectory slot, the minimum SNR and whether LoS held, from a recorded flight.
+
+    A link sample belongs to the slot (segment, slot) of the setpoint in force when it was
+    received; slots of segment 0 (the start pose) and samples after `until` (the ambulance's
+    arrival: the UAV lands) are left out. Returns dicts in slot order.
+    """
+    import bisect
+    out = {}
+    for t, s, ok in zip(t_link, snr_db, los):
+        if until is not None and t > until:
+            break
+        i = bisect.bisect_right(t_setpoints, t) - 1
+        if i < 0 or labels[i][0] < 1:
+            continue
+        cur = out.setdefault(tuple(labels[i]), {'k': labels[i][0], 'slot': labels[i][1],
+                                                'snr_db_min': s, 'los': True})
+        cur['snr_db_min'] = min(cur['snr_db_min'], s)
+        cur['los'] = cur['los'] and bool(ok)
+    return [out[key] for key in sorted(out)]
 
 
 def main(argv):
@@ -244,7 +238,13 @@ def main(argv):
     p.add_argument('-o', '--output', default=None,
                    help='bag directory to write (default <input>_recovered)')
     p.add_argument('--compression', choices=('none', 'zstd'), default='none')
+    from risouav_bridge import reproduce
+    p = sub.add_parser('reproduce', help="replay the planner inputs into fresh planner nodes, "
+                       "compare their setpoints with the recorded ones")
+    reproduce.add_arguments(p)
     ns = parser.parse_args(argv)
+    if ns.cmd == 'reproduce':
+        return reproduce.run(ns)
     try:
         if ns.cmd == 'recover':
             out = ns.output or (ns.file.rstrip('/').removesuffix('.mcap') + '_recovered')

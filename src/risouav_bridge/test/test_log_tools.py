@@ -113,3 +113,16 @@ def test_recover_cli_on_killed_file(tmp_path):
     assert not fixed.problems
     assert fixed.counts()['/vehicle_pose'] == 200
     assert (tmp_path / 'm' / 'm_0_recovered' / 'metadata.yaml').is_file()
+
+
+def test_slot_minima_group_link_samples_by_the_setpoint_in_force():
+    from risouav_bridge.log_tools import slot_minima
+    t_sp = [0.0, 1.0, 2.0, 3.0]
+    labels = [(0, 0), (1, 1), (1, 2), (1, 2)]
+    t_link = [0.5, 1.1, 1.5, 2.2, 2.9, 3.5]
+    snr = [99.0, 70.0, 65.0, 80.0, 60.0, 75.0]
+    los = [True, True, True, True, False, True]
+    out = slot_minima(t_sp, labels, t_link, snr, los)
+    assert out == [{'k': 1, 'slot': 1, 'snr_db_min': 65.0, 'los': True},
+                   {'k': 1, 'slot': 2, 'snr_db_min': 60.0, 'los': False}]
+    assert slot_minima(t_sp, labels, t_link, snr, los, until=2.5)[1]['los']
