@@ -1,9 +1,10 @@
 """
 Closed-loop flight of the planner against the simulated vehicle, in-process and without ROS.
 
-Reproduces the chain that `risouav mission` runs: the receding_horizon node (10 Hz: the
-ambulance's reported progress and the vehicle's state in, a setpoint with position, velocity
-feed-forward and yaw out, RecedingHorizon.update) -> mavlink_bridge (streams the latest
+Reproduces the chain that `risouav mission` runs: the receding_horizon node (once per 10 Hz
+ambulance report: its progress and the vehicle's state of VehicleHistory (25 Hz states read
+0.1 s late) in, a setpoint with position, velocity feed-forward and yaw out,
+RecedingHorizon.update) -> mavlink_bridge (streams the latest
 setpoint at 20 Hz) -> risouav_sim's PositionController and Dynamics (eq. (1) with the limits
 of (14), 100 Hz). The ambulance is risouav_planner.ambulance.AmbulanceDrive (late factor,
 stops). The flight is sampled at 10 Hz from the ambulance's departure to its arrival and checked
@@ -27,6 +28,7 @@ MAP = ROOT / 'maps' / 'dense_urban'
 
 PHYSICS_HZ = 100
 PLANNER_HZ = 10
+STATE_HZ = 25          # vehicle_state follows LOCAL_POSITION_NED (30 Hz in SITL)
 BRIDGE_HZ = 20
 SAMPLE_HZ = 10
 
@@ -91,7 +93,7 @@ def fly(scenario=None, seed=0, late_factor=1.0, stops=None, delay=0.0, tube=None
     from risouav_planner import stage1
     from risouav_planner.ambulance import AmbulanceDrive
     from risouav_planner.flight_check import link_samples, motion_maxima, percentile_summary
-    from risouav_planner.receding import ProgressRate, RecedingHorizon
+    from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
     from risouav_planner.scenario import load_scenario
     if scenario is None:
         scenario = load_scenario(MAP)
@@ -106,8 +108,10 @@ def fly(scenario=None, seed=0, late_factor=1.0, stops=None, delay=0.0, tube=None
     ctrl = PositionController()
     drive = AmbulanceDrive(route, delay + hover_s, late_factor, stops)
     progress = ProgressRate()
+    history = VehicleHistory()
     dt = 1.0 / PHYSICS_HZ
     per_plan = PHYSICS_HZ // PLANNER_HZ
+    per_state = PHYSICS_HZ // STATE_HZ
     per_bridge = PHYSICS_HZ // BRIDGE_HZ
     per_sample = PHYSICS_HZ // SAMPLE_HZ
     cmd = None
@@ -116,12 +120,14 @@ def fly(scenario=None, seed=0, late_factor=1.0, stops=None, delay=0.0, tube=None
     n_ticks = int(np.ceil(drive.duration * PHYSICS_HZ)) + 1
     for i in range(n_ticks):
         now = i * dt
+        if i % per_state == 0:
+            history.add(now, dyn.p.copy(), dyn.velocity, dyn.theta)
         if i % per_plan == 0:
             st = drive.state_at(now)
             progress.add(now, st.route_time)
             started = st.route_time > 0.0 or st.speed > 0.0
-            cmd = rh.update(dyn.p.copy(), dyn.theta, st.route_time, progress.rate, started,
-                            now=now)
+            uav, uav_yaw = history.at(now)
+            cmd = rh.update(uav, uav_yaw, st.route_time, progress.rate, started, now=now)
         if i % per_bridge == 0 and cmd is not None:
             target = Target(np.array(cmd.position, float), np.array(cmd.velocity, float),
                             float(cmd.yaw))

@@ -205,3 +205,18 @@ def test_late_and_stopping_ambulance_still_keeps_los(tmp_path, test_node):
     figures = check_flight(watcher.rows, scenario)
     assert_flight_ok(figures, report, scenario)
     assert report['duration_s'] >= 1.2 * scenario.route.duration + 5 - 1.0
+    # issue 7: the recorded planner inputs, replayed into fresh planner nodes with the same
+    # seed, give the recorded tube and setpoints again (each from the same ambulance report)
+    out = tmp_path / 'reproduced'
+    run = subprocess.run(['risouav', 'log', 'reproduce', report['record'], '--scenario',
+                          SCENARIO, '--out', str(out)], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr[-3000:]
+    r = json.loads((out / 'reproduce.json').read_text())
+    assert r['seed'] == 0 and r['tube_identical'], r
+    drive = 1.2 * scenario.route.duration + 5
+    assert r['following_recorded'] >= 10 * drive - 20, r          # 10 Hz, departure to arrival
+    assert r['following_reproduced_fraction'] >= 0.99, r
+    assert r['setpoints_identical'] == r['setpoints_compared'] >= 0.99 * r['following_recorded'], r
+    assert r['max_position_difference_m'] == 0.0
+    assert all(code == 0 for code in r['exit_codes'].values()), r['exit_codes']

@@ -81,6 +81,12 @@ def _find_file(type_name, ext, prefixes):
                          type_name)
 
 
+def import_type(type_name):
+    """Return the installed Python message class of a 'pkg/msg/Name' type."""
+    package, namespace, name = split_type(type_name)
+    return getattr(__import__(f'{package}.{namespace}', fromlist=[name]), name)
+
+
 def message_definition(type_name, prefix_path=None):
     """
     Full schema text of a type as rosbag2 builds it: returns (encoding, text).

@@ -41,10 +41,10 @@ def free_udp_port():
         return s.getsockname()[1]
 
 
-def launch_file_path():
-    """Return the path of the installed mission launch file."""
+def launch_file_path(name=LAUNCH_FILE):
+    """Return the path of an installed launch file of risouav_bridge (default: the mission)."""
     return os.path.join(find_package_prefix('risouav_bridge'), 'share', 'risouav_bridge',
-                        'launch', LAUNCH_FILE)
+                        'launch', name)
 
 
 class MissionMonitor(BackgroundNode):

@@ -32,7 +32,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from risouav_bridge.mcap_io import BagWriter, ROSBAG2_CHUNK_SIZE
-from risouav_bridge.mcap_schema import INFINITE_DURATION, message_definition, SchemaNotFound
+from risouav_bridge.mcap_schema import (import_type, INFINITE_DURATION, message_definition,
+                                        SchemaNotFound)
 from risouav_planner.ros_util import Diagnostics
 
 _INFINITE_NS = 9223372036854775807
@@ -214,7 +215,7 @@ class McapRecorder(Node):
             self._queue.append(('topic', name, type_name, encoding, text,
                                 [qos_to_dict(o) for o in offers], type_hash,
                                 pub_depth if latched else 0))
-            msg_type = _import_type(type_name)
+            msg_type = import_type(type_name)
             holder = []
             on_message, callback = self._make_callback(key, holder)
             self._subs[name] = self.create_subscription(msg_type, name, callback, qos, raw=True)
@@ -370,12 +371,6 @@ class McapRecorder(Node):
         if self.write_error is None:
             self.writer.close()
         return self.stats()
-
-
-def _import_type(type_name):
-    package, namespace, name = type_name.split('/')
-    module = __import__(f'{package}.{namespace}', fromlist=[name])
-    return getattr(module, name)
 
 
 def main(args=None):

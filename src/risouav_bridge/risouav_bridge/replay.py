@@ -13,11 +13,10 @@ is 2.
 
 import argparse
 import sys
-import threading
 import time
 
 from risouav_bridge.mcap_io import read_log
-from risouav_bridge.mcap_schema import default_qos
+from risouav_bridge.mcap_schema import default_qos, import_type
 from risouav_planner.errors import RisouavError
 
 _COMPAT_KEYS = ('reliability', 'durability', 'deadline', 'liveliness',
@@ -50,14 +49,19 @@ def parse_remaps(items):
     return out
 
 
-def select(records, start, duration):
-    """Sort records by receive time; keep [first + start, first + start + duration)."""
-    records = sorted(records, key=lambda r: r.log_time)
+# the time a record is played at: when the recorder received it, or when it was published
+ORDERS = {'receive': lambda r: r.log_time, 'publish': lambda r: r.publish_time or r.log_time}
+
+
+def select(records, start, duration, order='receive'):
+    """Sort records by `order` time; keep [first + start, first + start + duration)."""
+    stamp = ORDERS[order]
+    records = sorted(records, key=stamp)
     if not records:
         return records, 0
-    t0 = records[0].log_time + int(start * 1e9)
+    t0 = stamp(records[0]) + int(start * 1e9)
     t1 = t0 + int(duration * 1e9) if duration > 0 else None
-    return [r for r in records if r.log_time >= t0 and (t1 is None or r.log_time < t1)], t0
+    return [r for r in records if stamp(r) >= t0 and (t1 is None or stamp(r) < t1)], t0
 
 
 def _to_rclpy_qos(qos):
@@ -80,9 +84,22 @@ def _to_rclpy_qos(qos):
         liveliness_lease_duration=dur(qos['liveliness_lease_duration']))
 
 
-def _import_type(type_name):
-    package, namespace, name = type_name.split('/')
-    return getattr(__import__(f'{package}.{namespace}', fromlist=[name]), name)
+def create_publishers(node, channels, remaps=None):
+    """One publisher per recorded channel, with the QoS replay_qos picks: {topic: publisher}."""
+    remaps = remaps or {}
+    return {topic: node.create_publisher(import_type(info.type_name), remaps.get(topic, topic),
+                                         _to_rclpy_qos(replay_qos(info.offered_qos)))
+            for topic, info in channels.items()}
+
+
+def wait_for_subscribers(pubs, timeout):
+    """Wait up to timeout s until every publisher has a subscriber; return whether all do."""
+    deadline = time.monotonic() + timeout
+    while not all(p.get_subscription_count() > 0 for p in pubs.values()):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
+    return True
 
 
 def main(argv):
@@ -100,6 +117,8 @@ def main(argv):
     parser.add_argument('--loop', action='store_true', help='start over at the end')
     parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0,
                         metavar='HZ', help='publish /clock with the recorded time (40 Hz)')
+    parser.add_argument('--order', choices=sorted(ORDERS), default='receive',
+                        help='play at receive (log) time, as rosbag2 does, or at publish time')
     parser.add_argument('--delay', type=float, default=0.0,
                         help='seconds to wait after creating the publishers')
     parser.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='SEC',
@@ -117,7 +136,7 @@ def main(argv):
     for problem in log.problems:
         print(f'risouav replay: warning: {problem}; replaying what precedes it',
               file=sys.stderr, flush=True)
-    records, t0 = select(log.records, ns.start, ns.duration)
+    records, t0 = select(log.records, ns.start, ns.duration, ns.order)
     print(f'risouav replay: {len(records)} messages on {len(log.channels)} topics',
           flush=True)
 
@@ -126,24 +145,16 @@ def main(argv):
     from rosgraph_msgs.msg import Clock
     rclpy.init()
     node = rclpy.create_node('risouav_replay')
-    pubs = {}
     code = 0
     try:
-        for topic, info in log.channels.items():
-            qos = _to_rclpy_qos(replay_qos(info.offered_qos))
-            pubs[topic] = node.create_publisher(_import_type(info.type_name),
-                                                remaps.get(topic, topic), qos)
+        pubs = create_publishers(node, log.channels, remaps)
         clock_pub = node.create_publisher(Clock, '/clock', 10) if ns.clock > 0 else None
         if ns.wait_for_subscribers > 0:
-            deadline = time.monotonic() + ns.wait_for_subscribers
-            while time.monotonic() < deadline and not all(
-                    p.get_subscription_count() > 0 for p in pubs.values()):
-                time.sleep(0.05)
+            wait_for_subscribers(pubs, ns.wait_for_subscribers)
         if ns.delay > 0:
             time.sleep(ns.delay)
-        stop = threading.Event()
         while True:
-            _play(records, t0, ns.rate, pubs, clock_pub, ns.clock, stop)
+            play(records, t0, ns.rate, pubs, clock_pub, ns.clock, ns.order)
             if not ns.loop or not records:
                 break
         for pub in pubs.values():
@@ -160,21 +171,29 @@ def main(argv):
     return code
 
 
-def _play(records, t0, rate, pubs, clock_pub, clock_hz, stop):
-    """Publish records at their recorded spacing divided by rate, /clock in between."""
+def play(records, t0, rate, pubs, clock_pub=None, clock_hz=0.0, order='receive'):
+    """
+    Publish records at their recorded spacing divided by rate, /clock in between.
+
+    order: 'receive' (log time, as rosbag2 plays) or 'publish' (publish time: the timing the
+    publishers had, without the recorder's own delays); records must be sorted by it. The
+    clock never runs ahead of the next record: a replay that falls behind (a loaded machine)
+    holds recorded time, so nodes on /clock never see recorded messages as late.
+    """
+    stamp = ORDERS[order]
     from rosgraph_msgs.msg import Clock
     wall0 = time.monotonic()
     period = 1.0 / clock_hz if clock_hz > 0 else None
     next_clock = wall0
 
     def publish_clock(now):
-        recorded = t0 + int((now - wall0) * rate * 1e9)
+        recorded = min(t0 + int((now - wall0) * rate * 1e9), stamp(rec))
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(recorded, 1_000_000_000)
         clock_pub.publish(msg)
 
     for rec in records:
-        target = wall0 + (rec.log_time - t0) / 1e9 / rate
+        target = wall0 + (stamp(rec) - t0) / 1e9 / rate
         while True:
             now = time.monotonic()
             if clock_pub is not None and now >= next_clock:

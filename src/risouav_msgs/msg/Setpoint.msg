@@ -3,6 +3,11 @@
 
 std_msgs/Header header
 
+# Stamp of the ambulance report (AmbulanceState.header.stamp) this setpoint was computed
+# from: Stage 2 runs once per report, so the same reports, vehicle states and seed give the
+# same setpoint (`risouav log reproduce`).
+builtin_interfaces/Time source_stamp
+
 # Position to reach at header.stamp. ENU, m.
 geometry_msgs/Point position
 

@@ -219,6 +219,46 @@ class RecedingHorizon:
         return np.asarray(self._t), np.asarray(self._p)
 
 
+class VehicleHistory:
+    """
+    The vehicle states of the last `keep` seconds, read back at a lag.
+
+    The state used with an input stamped t is the newest stamped `lag` before t, moved on to t
+    along its velocity: in flight and in a replay of the flight alike, that state has arrived
+    by the time the input is handled, so the same inputs give the same setpoint.
+    """
+
+    def __init__(self, lag=0.1, keep=2.0):
+        self.lag = float(lag)
+        self.keep = float(keep)
+        self._states = []
+
+    def add(self, t, position, velocity, yaw):
+        """Record the state stamped t (s); non-finite states are refused (returns False)."""
+        state = np.concatenate([position, velocity, [yaw]]).astype(float)
+        if not np.isfinite(t) or not np.isfinite(state).all():
+            return False
+        newest = max((x[0] for x in self._states), default=-np.inf)
+        if t < newest - self.keep:
+            self._states = []        # the clock went back (a replay started over): start again
+        self._states.append((float(t), state))
+        newest = max(newest, float(t))
+        self._states = [x for x in self._states if x[0] >= newest - self.keep]
+        return True
+
+    def __bool__(self):
+        return bool(self._states)
+
+    def at(self, t):
+        """Return (position (3,), yaw) at t; the oldest state when none is `lag` old."""
+        # by stamp, not by arrival: states from a replay may arrive in another order
+        old = [item for item in self._states if item[0] <= t - self.lag]
+        tv, s = (max(old, key=lambda item: item[0]) if old
+                 else min(self._states, key=lambda item: item[0]))
+        dt = float(np.clip(t - tv, -0.5, 0.5))
+        return s[:3] + dt * s[3:6], float(s[6])
+
+
 class ProgressRate:
     """Estimate d(route time)/dt from the ambulance's reports over a short window."""
 

@@ -1,6 +1,15 @@
-"""receding_horizon: Stage 2 online, each slot, from the vehicle's and the ambulance's state."""
+"""
+receding_horizon: Stage 2 online, once per ambulance report, from the vehicle's state.
 
-import time
+Each setpoint is a function of its inputs only: the report (its stamp is the loop's clock,
+its route time the progress), the vehicle state of VehicleHistory (stamped 0.1 s before the
+report, moved on to the report's stamp), the tube and the seed. Replaying a flight's inputs
+therefore gives the flight's setpoints again, bit for bit (`risouav log reproduce`), as PX4's
+replay does for its estimator. A new tube's slots are sampled on a worker thread (seconds,
+for some seeds); the tube in force keeps being followed meanwhile.
+"""
+
+import threading
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
@@ -13,7 +22,7 @@ from nav_msgs.msg import Path
 
 from risouav_planner.conversions import nav_path, point, route_from_msg, tube_plan_from_msg
 from risouav_planner.errors import RisouavError
-from risouav_planner.receding import ProgressRate, RecedingHorizon
+from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
 from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, scenario_parameters
 
 
@@ -21,14 +30,17 @@ from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, scenari
 STALE_AMBULANCE_S = 0.5
 
 
+def _seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
 class RecedingHorizonNode(Node):
-    """Publishes setpoints at `rate` Hz; re-solves the horizon when a new slot begins."""
+    """Publishes a setpoint per ambulance report; re-solves the horizon as slots begin."""
 
     def __init__(self):
         super().__init__('receding_horizon')
         d = ParameterDescriptor
         self._scenario, self._seed = scenario_parameters(self, 'random seed of Stage 2')
-        self.declare_parameter('rate', 10.0, d(description='setpoint rate, Hz', read_only=True))
         self.declare_parameter('horizon_slots', 0, d(
             description='slots per horizon (0: E, one segment)', read_only=True))
         self._horizon_slots = int(self.get_parameter('horizon_slots').value) or None
@@ -37,19 +49,27 @@ class RecedingHorizonNode(Node):
         self._path_pub = self.create_publisher(Path, 'horizon', 10)
         self._status_pub = self.create_publisher(MissionStatus, 'receding_horizon/status', 10)
         self._routes = {}
-        self._tube_msg = None
         self._tubes = {}
-        self._rh = None
-        self._rh_stamp = None
-        self._vehicle = None
+        self._rh = None            # (RecedingHorizon, stamp key, TubePath) in force
+        self._ready = None         # the same, prepared by the worker, not yet in force
+        self._wanted = None        # (stamp key, TubePath, route) the worker is to prepare
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._vehicles = VehicleHistory()
         self._mt = None
+        self._last = None          # (Command, started) of the last report planned from
         self._rate = ProgressRate()
-        self._ticks = 0
+        self._steps = 0
         self.create_subscription(MapRouteMsg, 'route', self._on_route, LATCHED_QOS)
         self.create_subscription(TubePath, 'tube_path', self._on_tube, LATCHED_QOS)
         self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
         self.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
-        self.create_timer(1.0 / float(self.get_parameter('rate').value), self._tick)
+        self.create_timer(1.0, self._report)
+        self._worker = threading.Thread(target=self._work, daemon=True)
+        self._worker.start()
+
+    # ------------------------------------------------------------------ tubes
 
     def _on_route(self, msg):
         try:
@@ -57,13 +77,13 @@ class RecedingHorizonNode(Node):
         except RisouavError as exc:  # the route listener only forwards good routes
             self.get_logger().error(f'route ignored: {exc}')
             return
-        self._install()
+        self._choose_tube()
 
     def _on_tube(self, msg):
         self._tubes[msg.route_id] = msg
-        self._install()
+        self._choose_tube()
 
-    def _install(self):
+    def _choose_tube(self):
         """Follow the newest tube of the route the ambulance reports it is driving."""
         want = self._mt.route_id if self._mt is not None and self._mt.route_id else None
         if want is None and self._tubes:
@@ -71,83 +91,151 @@ class RecedingHorizonNode(Node):
         msg = self._tubes.get(want)
         if msg is None or msg.route_id not in self._routes:
             return
-        stamp = (msg.route_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if self._rh is not None and self._rh_stamp == stamp:
-            return
+        key = (msg.route_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
+        with self._lock:
+            known = [x[1] for x in (self._rh, self._ready) if x is not None]
+            if key in known or (self._wanted is not None and self._wanted[0] == key):
+                return
         route = self._routes[msg.route_id]
         if len(msg.spheres) != len(route.route_points):
             self.get_logger().error(f'tube for {msg.route_id!r} has {len(msg.spheres)} spheres '
                                     f'for {len(route.route_points)} route points; ignored')
+            self._diag.report('error', f'tube for {msg.route_id!r} does not fit its route')
             return
-        tube = tube_plan_from_msg(msg, route)
-        self._rh = RecedingHorizon(self._scenario, tube, route,
-                                   np.random.default_rng(self._seed), self._horizon_slots)
-        self._rh_stamp = stamp
-        self._tube_msg = msg
-        self.get_logger().info(f'following tube of route {msg.route_id!r} (slots sampled in '
-                               f'{self._rh.prepare_s:.2f} s)')
+        with self._lock:
+            self._wanted = (key, msg, route)
+        self._wake.set()
+
+    def _work(self):
+        """Sample the wanted tube's slots off the callbacks; newest request wins."""
+        while not self._stop.is_set():
+            if not self._wake.wait(0.2):
+                continue
+            self._wake.clear()
+            with self._lock:
+                job = self._wanted
+            if job is None:
+                continue
+            key, msg, route = job
+            try:
+                rh = RecedingHorizon(self._scenario, tube_plan_from_msg(msg, route), route,
+                                     np.random.default_rng(self._seed), self._horizon_slots)
+            except Exception as exc:  # a dead worker would never follow a tube again
+                self.get_logger().error(f'tube of {msg.route_id!r} not followed: {exc}')
+                self._diag.report('error', f'tube of {msg.route_id!r} not followed: {exc}')
+                rh = None
+            with self._lock:
+                if self._wanted is job:
+                    self._wanted = None
+                    if rh is not None:
+                        self._ready = (rh, key, msg)
+            if rh is not None:
+                self.get_logger().info(f'slots of route {msg.route_id!r} sampled in '
+                                       f'{rh.prepare_s:.2f} s')
+
+    def _take_ready(self):
+        """Put a prepared tube in force (on the callback thread, between two reports)."""
+        with self._lock:
+            ready, self._ready = self._ready, None
+        if ready is not None:
+            self._rh = ready
+            self.get_logger().info(f'following tube of route {ready[2].route_id!r}')
+
+    # ------------------------------------------------------------------ inputs
 
     def _on_vehicle(self, msg):
-        if np.isfinite([msg.position.x, msg.position.y, msg.position.z]).all():
-            self._vehicle = msg
+        p, v = msg.position, msg.velocity
+        self._vehicles.add(_seconds(msg.header.stamp), [p.x, p.y, p.z], [v.x, v.y, v.z],
+                           msg.yaw)
 
     def _on_mt(self, msg):
-        if np.isfinite([msg.position.x, msg.position.y, msg.route_time]).all():
-            changed = self._mt is None or self._mt.route_id != msg.route_id
-            self._mt = msg
-            self._rate.add(time.monotonic(), msg.route_time)
-            if changed:
-                self._install()
+        if not np.isfinite([msg.position.x, msg.position.y, msg.route_time]).all():
+            self.get_logger().warn('ambulance report with non-finite values ignored',
+                                   throttle_duration_sec=5.0)
+            return
+        changed = self._mt is None or self._mt.route_id != msg.route_id
+        self._mt = msg
+        self._rate.add(_seconds(msg.header.stamp), msg.route_time)
+        if changed:
+            self._choose_tube()
+        self._take_ready()
+        self._step(msg)
 
-    def _tick(self):
-        self._ticks += 1
-        if self._rh is None or self._vehicle is None or self._mt is None:
-            if self._ticks % 10 == 1:
-                missing = [n for n, v in (('tube', self._rh), ('vehicle', self._vehicle),
-                                          ('ambulance', self._mt)) if v is None]
-                self._diag.report('ok', f'waiting for {", ".join(missing)}')
+    # ------------------------------------------------------------------ Stage 2
+
+    def _step(self, mt):
+        """Plan from one ambulance report and publish its setpoint."""
+        if self._rh is None or not self._vehicles:
             return
-        v, mt = self._vehicle, self._mt
-        age = (self.get_clock().now() - Time.from_msg(mt.header.stamp)).nanoseconds * 1e-9
+        now = self.get_clock().now()
+        age = (now - Time.from_msg(mt.header.stamp)).nanoseconds * 1e-9
         if age > STALE_AMBULANCE_S:
-            # e.g. reports queued while a new tube's slots were being sampled: planning from
-            # them would resume from where the ambulance was, not where it is
-            if self._ticks % 10 == 1:
-                self._diag.report('warn', f'ambulance report {age:.1f} s old: waiting')
+            # planning from a report that waited in a queue would resume from where the
+            # ambulance was, not where it is
+            self.get_logger().warn(f'ambulance report {age:.1f} s old: skipped',
+                                   throttle_duration_sec=2.0)
+            self._diag.report('warn', f'ambulance report {age:.1f} s old: skipped')
             return
+        t = _seconds(mt.header.stamp)
         started = mt.route_time > 0.0 or mt.speed > 0.0
-        uav = np.array([v.position.x, v.position.y, v.position.z])
+        rh = self._rh[0]
+        uav, uav_yaw = self._vehicles.at(t)
         try:
-            cmd = self._rh.update(uav, v.yaw, mt.route_time, self._rate.rate, started,
-                                  now=self.get_clock().now().nanoseconds * 1e-9)
+            cmd = rh.update(uav, uav_yaw, mt.route_time, self._rate.rate, started, now=t)
         except RisouavError as exc:
             self.get_logger().error(f'Stage 2 failed: {exc}')
             self._diag.report('error', f'Stage 2 failed: {exc}')
             return
-        now = self.get_clock().now()
         sp = Setpoint(position=point(cmd.position), yaw=cmd.yaw, segment=cmd.segment,
-                      slot=cmd.slot, route_time=cmd.route_time, bs_id=cmd.bs_id)
+                      slot=cmd.slot, route_time=cmd.route_time, bs_id=cmd.bs_id,
+                      source_stamp=mt.header.stamp)
         sp.velocity.x, sp.velocity.y, sp.velocity.z = (float(c) for c in cmd.velocity)
         sp.header.frame_id = 'map'
         eta = cmd.eta if np.isfinite(cmd.eta) else 0.0
-        sp.header.stamp = (now + Duration(seconds=eta)).to_msg()
+        sp.header.stamp = (Time.from_msg(mt.header.stamp) + Duration(seconds=eta)).to_msg()
         self._sp_pub.publish(sp)
-        h = self._rh.horizon
-        if h is not None and not h.done and self._ticks % 2 == 0:
+        self._last = (cmd, started)
+        self._steps += 1
+        h = rh.horizon
+        if h is not None and not h.done and self._steps % 2 == 0:
             self._path_pub.publish(nav_path(h.positions, h.yaws, now.to_msg()))
-        if self._ticks % 10 == 0:
-            times = self._rh.solve_times[-50:]
-            p99 = 1000 * float(np.percentile(times, 99)) if times else 0.0
-            state = (MissionStatus.FOLLOWING if started else MissionStatus.READY)
-            status = MissionStatus(state=state, state_name='FOLLOWING' if started else 'READY',
-                                   node=self.get_name(), route_id=self._tube_msg.route_id,
-                                   segment=cmd.segment, slot=cmd.slot, route_time=mt.route_time,
-                                   message=f'{self._rh.solves} horizons solved')
-            status.header.stamp = now.to_msg()
-            self._status_pub.publish(status)
-            self._diag.report('ok', 'following' if started else 'holding the start pose',
-                              solves=self._rh.solves, solve_p99_ms=f'{p99:.2f}',
-                              segment=cmd.segment, slot=cmd.slot)
+
+    def _report(self):
+        """Status and diagnostics at 1 Hz, also while waiting for inputs."""
+        missing = [n for n, v in (('tube', self._rh), ('vehicle', self._vehicles or None),
+                                  ('ambulance', self._mt)) if v is None]
+        preparing = self._wanted is not None
+        if missing or self._last is None:
+            what = ', '.join(missing) or 'a fresh ambulance report'
+            self._diag.report('ok', f'waiting for {what}' +
+                              (' (sampling slots)' if preparing else ''))
+            return
+        now = self.get_clock().now()
+        age = (now - Time.from_msg(self._mt.header.stamp)).nanoseconds * 1e-9
+        if age > STALE_AMBULANCE_S:
+            self._diag.report('warn', f'no ambulance report for {age:.1f} s: no setpoints')
+            return
+        rh, _, tube_msg = self._rh
+        cmd, started = self._last
+        times = rh.solve_times[-50:]
+        p99 = 1000 * float(np.percentile(times, 99)) if times else 0.0
+        state = MissionStatus.FOLLOWING if started else MissionStatus.READY
+        status = MissionStatus(state=state, state_name='FOLLOWING' if started else 'READY',
+                               node=self.get_name(), route_id=tube_msg.route_id,
+                               segment=cmd.segment, slot=cmd.slot,
+                               route_time=self._mt.route_time,
+                               message=f'{rh.solves} horizons solved')
+        status.header.stamp = now.to_msg()
+        self._status_pub.publish(status)
+        self._diag.report('ok', 'following' if started else 'holding the start pose',
+                          solves=rh.solves, solve_p99_ms=f'{p99:.2f}', segment=cmd.segment,
+                          slot=cmd.slot, preparing=preparing)
+
+    def destroy_node(self):
+        """Stop the slot-sampling thread."""
+        self._stop.set()
+        self._worker.join(timeout=2.0)
+        super().destroy_node()
 
 
 def main(args=None):

@@ -1,0 +1,120 @@
+"""The online loop's inputs: the vehicle state read at a lag, and replay-determinism."""
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
+
+MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
+
+
+def test_vehicle_history_reads_the_state_a_lag_old_moved_on_along_its_velocity():
+    h = VehicleHistory(lag=0.1)
+    for i in range(20):                      # 25 Hz, moving at 2 m/s along x
+        t = 10.0 + 0.04 * i
+        h.add(t, [2.0 * (t - 10.0), 0.0, 50.0], [2.0, 0.0, 0.0], 0.3)
+    p, yaw = h.at(10.5)                      # newest state stamped <= 10.4 is 10.4 itself
+    np.testing.assert_allclose(p, [1.0, 0.0, 50.0], atol=1e-12)
+    assert yaw == 0.3
+    p, _ = h.at(10.45)                       # the state of 10.32, moved on by 0.13 s
+    np.testing.assert_allclose(p, [0.9, 0.0, 50.0], atol=1e-12)
+    # nothing a lag old yet (e.g. a clock ahead): the oldest state, moved on at most 0.5 s
+    p, _ = h.at(9.0)
+    np.testing.assert_allclose(p, [-1.0, 0.0, 50.0], atol=1e-12)
+
+
+def test_vehicle_history_refuses_non_finite_and_forgets_old_states():
+    h = VehicleHistory(lag=0.1, keep=1.0)
+    assert not h
+    assert not h.add(0.0, [np.nan, 0, 0], [0, 0, 0], 0.0)
+    assert not h.add(float('inf'), [0, 0, 0], [0, 0, 0], 0.0)
+    assert not h
+    for i in range(100):
+        assert h.add(0.1 * i, [i, 0, 0], [0, 0, 0], 0.0)
+    assert h and len(h._states) <= 12
+
+
+@pytest.mark.parametrize('seed', range(20))
+def test_states_newer_than_the_lag_do_not_change_what_is_read(seed):
+    """Property: what at(t) gives does not depend on states that arrived after t - lag."""
+    rng = np.random.default_rng(seed)
+    stamps = np.sort(rng.uniform(0.0, 3.0, 60))
+    states = [(t, rng.normal(size=3), rng.normal(size=3), rng.normal()) for t in stamps]
+    t = float(rng.uniform(2.2, 3.0))          # within `keep` (2 s) of the newest state
+    early, full = VehicleHistory(), VehicleHistory()
+    for s in states:
+        full.add(*s)
+        if s[0] <= t - early.lag:
+            early.add(*s)
+    a, b = early.at(t), full.at(t)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1] == b[1]
+
+
+def test_progress_rate_from_report_stamps():
+    r = ProgressRate(window=1.0)
+    assert r.rate == 1.0
+    for i in range(30):
+        r.add(100.0 + 0.1 * i, 0.08 * i)     # 20 % late
+    assert r.rate == pytest.approx(0.8)
+    for i in range(30, 50):
+        r.add(100.0 + 0.1 * i, 0.08 * 29)    # stopped
+    assert r.rate == 0.0
+
+
+@pytest.fixture(scope='module')
+def tube():
+    from risouav_planner import stage1
+    from risouav_planner.scenario import load_scenario
+    scenario = load_scenario(MAPS / 'dense_urban')
+    return scenario, stage1.plan_tube(scenario, rng=np.random.default_rng(0), retries=2)
+
+
+def _fly(scenario, tube, reports, arrivals, seed=5):
+    """
+    Feed the loop as receding_horizon does: states into a history, one update per report.
+
+    arrivals: (arrival time, (stamp, position, velocity, yaw)) in arrival order.
+    """
+    rh = RecedingHorizon(scenario, tube, tube.route, np.random.default_rng(seed))
+    history, rate, out = VehicleHistory(), ProgressRate(), []
+    arrivals = list(arrivals)
+    for t, route_time in reports:
+        while arrivals and arrivals[0][0] <= t:      # states that arrived before the report
+            history.add(*arrivals.pop(0)[1])
+        rate.add(t, route_time)
+        uav, yaw = history.at(t)
+        c = rh.update(uav, yaw, route_time, rate.rate, route_time > 0, now=t)
+        out.append((c.position.copy(), c.velocity.copy(), c.yaw, c.segment, c.slot,
+                    c.route_time, c.bs_id, c.eta))
+    return out, rh
+
+
+def test_same_reports_and_seed_give_the_same_setpoints(tube):
+    """
+    The replay property behind `risouav log reproduce`.
+
+    Two loops fed the same reports and states, the second also getting states up to 0.09 s
+    late (the order in which a replay may deliver them), command exactly the same.
+    """
+    scenario, plan = tube
+    rng = np.random.default_rng(7)
+    reports = [(50.0 + 0.1 * i + rng.uniform(-0.01, 0.01), max(0.0, 0.1 * (i - 20)))
+               for i in range(200)]
+    centres = plan.centres
+    states = []
+    for i in range(500):                            # a vehicle near the tube, at 25 Hz
+        t = 50.0 + 0.04 * i
+        states.append((t, centres[min(i // 100, len(centres) - 1)] + rng.normal(0, 0.5, 3),
+                       rng.normal(0, 1, 3), 0.0))
+    a, rh = _fly(scenario, plan, reports, [(s[0], s) for s in states])
+    late = sorted(((s[0] + 0.09 * (i % 2), s) for i, s in enumerate(states)),
+                  key=lambda x: x[0])
+    b, _ = _fly(scenario, plan, reports, late)
+    assert rh.solves > 10
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x[0], y[0])
+        np.testing.assert_array_equal(x[1], y[1])
+        assert x[2:] == y[2:]
