@@ -1,61 +1,52 @@
-"""Process helpers for the recorder/replay tests (launch_testing's shape, without launch)."""
+"""Process helpers for the recorder, replay and bridge tests (launch_testing's shape)."""
 
 import os
 import signal
 import subprocess
 import sys
-import threading
-import time
+
+from risouav_bridge.launcher import ProcessSpec, RunningProcess
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-class Proc:
-    """A child process whose merged output is collected by a thread, with waits on lines."""
+class Proc(RunningProcess):
+    """
+    A child process with the tests' API on the launcher's RunningProcess.
 
-    def __init__(self, args):
+    wait_for raises (assertWaitFor) instead of returning None; stop escalates like
+    launch_testing's shutdown (sig, then SIGTERM, then SIGKILL) and returns the exit code.
+    """
+
+    def __init__(self, args, env=None):
+        args = [str(a) for a in args]
+        super().__init__(ProcessSpec(os.path.basename(args[0]), args, env=env), False, None)
         self.args = args
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, bufsize=1)
-        self.lines = []
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line)
 
     @property
-    def output(self):
-        """Everything the process printed so far."""
-        return ''.join(self.lines)
+    def proc(self):
+        """Return the subprocess.Popen."""
+        return self.popen
 
     def wait_for(self, text, timeout):
-        """Wait until a line containing text appears (assertWaitFor); raise on timeout."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if any(text in ln for ln in self.lines):
-                return
-            if self.proc.poll() is not None and not self._thread.is_alive():
-                break
-            time.sleep(0.05)
-        raise AssertionError(f'{text!r} not seen from {self.args}:\n{self.output}')
+        """Wait until a line containing text appears; return it; raise on timeout."""
+        line = self.wait_for_output(text, timeout)
+        if line is None:
+            raise AssertionError(f'{text!r} not seen from {self.args}:\n{self.output}')
+        return line
 
     def stop(self, sig=signal.SIGINT, timeout=20):
-        """Send sig, escalate like launch_testing (SIGTERM, then SIGKILL); return the code."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
+        """Send sig, then SIGTERM after timeout s, then SIGKILL; return the exit code."""
+        for s, wait in ((sig, timeout), (signal.SIGTERM, 5), (signal.SIGKILL, 5)):
+            if self.popen.poll() is not None:
+                break
+            self.popen.send_signal(s)
             try:
-                self.proc.wait(timeout=timeout)
+                self.popen.wait(timeout=wait)
             except subprocess.TimeoutExpired:
-                self.proc.terminate()
-                try:
-                    self.proc.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait()
-        self._thread.join(timeout=5)
-        return self.proc.returncode
+                continue
+        self.join_output(5)
+        return self.popen.returncode
 
 
 def start_recorder(output, **params):

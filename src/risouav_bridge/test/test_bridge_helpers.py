@@ -1,13 +1,14 @@
 """Shared harness of the bridge/sim process tests: free ports, processes, a ROS probe node."""
 
 import os
-import signal
-import subprocess
-import threading
+import sys
 import time
 
 import pytest
 from risouav_bridge.mission import free_udp_port
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from mcap_test_util import Proc  # noqa: E402
 
 _DOMAIN_BASE = 101
 
@@ -15,52 +16,6 @@ _DOMAIN_BASE = 101
 def unique_domain():
     """Return a ROS_DOMAIN_ID in 101..199 for this test (the conftest uses 1..100)."""
     return _DOMAIN_BASE + (os.getpid() * 7 + int(time.monotonic() * 1000)) % 99
-
-
-class Process:
-    """A subprocess whose output lines are collected by a thread."""
-
-    def __init__(self, args, env):
-        self.args = args
-        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, env=env)
-        self.lines = []
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line)
-
-    def wait_for(self, text, timeout):
-        """Wait until an output line contains text; returns the line."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            for line in list(self.lines):
-                if text in line:
-                    return line
-            if self.proc.poll() is not None and not self._thread.is_alive():
-                break
-            time.sleep(0.05)
-        raise AssertionError(f'{self.args[0]}: no line with {text!r}:\n' + self.output)
-
-    @property
-    def output(self):
-        """Return everything the process printed so far."""
-        return ''.join(self.lines)
-
-    def stop(self):
-        """SIGINT, then SIGTERM after 5 s, then SIGKILL (launch_testing's shutdown)."""
-        if self.proc.poll() is None:
-            for sig, wait in ((signal.SIGINT, 5), (signal.SIGTERM, 5), (signal.SIGKILL, 5)):
-                self.proc.send_signal(sig)
-                try:
-                    self.proc.wait(timeout=wait)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
-        self._thread.join(timeout=2)
-        return self.proc.returncode
 
 
 @pytest.fixture
@@ -73,7 +28,7 @@ def procs():
                             ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
 
         def start(self, args):
-            p = Process(args, self.env)
+            p = Proc(args, self.env)
             self.started.append(p)
             return p
     starter = Starter()
