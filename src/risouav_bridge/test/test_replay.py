@@ -103,6 +103,12 @@ def test_selection_remap_and_qos_rules(tmp_path):
     assert t0 == 1_500_000_000
     assert all(1_500_000_000 <= r.log_time < 2_000_000_000 for r in part)
     assert len(part) == 5 * 50
+    # at publish time: the order and spacing the publishers had, without the recorder's delay
+    from risouav_bridge.mcap_io import Record
+    late = Record(log.records[0].channel, 3_000_000_000, 1_000_000_000, 0, b'')
+    early = Record(log.records[0].channel, 2_000_000_000, 2_000_000_000, 1, b'')
+    assert select([late, early], 0.0, 0.0)[0] == [early, late]
+    assert select([late, early], 0.0, 0.0, 'publish') == ([late, early], 1_000_000_000)
     remaps = parse_remaps(['chatter:=/other', '/a/b:=c'])
     assert remaps == {'/chatter': '/other', '/a/b': '/c'}
     latched = replay_qos([default_qos(durability='transient_local', depth=1)])
