@@ -23,7 +23,8 @@ from nav_msgs.msg import Path
 from risouav_planner.conversions import nav_path, point, route_from_msg, tube_plan_from_msg
 from risouav_planner.errors import RisouavError
 from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
-from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, scenario_parameters
+from risouav_planner.ros_util import (Diagnostics, LATCHED_QOS, LatestJobWorker, run_node,
+                                      scenario_parameters)
 
 
 # Ambulance reports older than this are not planned from (it reports at 10 Hz).
@@ -52,10 +53,7 @@ class RecedingHorizonNode(Node):
         self._tubes = {}
         self._rh = None            # (RecedingHorizon, stamp key, TubePath) in force
         self._ready = None         # the same, prepared by the worker, not yet in force
-        self._wanted = None        # (stamp key, TubePath, route) the worker is to prepare
         self._lock = threading.Lock()
-        self._wake = threading.Event()
-        self._stop = threading.Event()
         self._vehicles = VehicleHistory()
         self._mt = None
         self._last = None          # (Command, started) of the last report planned from
@@ -66,8 +64,7 @@ class RecedingHorizonNode(Node):
         self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
         self.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
         self.create_timer(1.0, self._report)
-        self._worker = threading.Thread(target=self._work, daemon=True)
-        self._worker.start()
+        self._worker = LatestJobWorker(self._prepare)   # jobs: (stamp key, TubePath, route)
 
     # ------------------------------------------------------------------ tubes
 
@@ -94,44 +91,33 @@ class RecedingHorizonNode(Node):
         key = (msg.route_id, msg.header.stamp.sec, msg.header.stamp.nanosec)
         with self._lock:
             known = [x[1] for x in (self._rh, self._ready) if x is not None]
-            if key in known or (self._wanted is not None and self._wanted[0] == key):
-                return
+        known += [job[0] for job in self._worker.jobs() if job is not None]
+        if key in known:
+            return
         route = self._routes[msg.route_id]
         if len(msg.spheres) != len(route.route_points):
             self.get_logger().error(f'tube for {msg.route_id!r} has {len(msg.spheres)} spheres '
                                     f'for {len(route.route_points)} route points; ignored')
             self._diag.report('error', f'tube for {msg.route_id!r} does not fit its route')
             return
-        with self._lock:
-            self._wanted = (key, msg, route)
-        self._wake.set()
+        self._worker.submit((key, msg, route))
 
-    def _work(self):
-        """Sample the wanted tube's slots off the callbacks; newest request wins."""
-        while not self._stop.is_set():
-            if not self._wake.wait(0.2):
-                continue
-            self._wake.clear()
-            with self._lock:
-                job = self._wanted
-            if job is None:
-                continue
-            key, msg, route = job
-            try:
-                rh = RecedingHorizon(self._scenario, tube_plan_from_msg(msg, route), route,
-                                     np.random.default_rng(self._seed), self._horizon_slots)
-            except Exception as exc:  # a dead worker would never follow a tube again
-                self.get_logger().error(f'tube of {msg.route_id!r} not followed: {exc}')
-                self._diag.report('error', f'tube of {msg.route_id!r} not followed: {exc}')
-                rh = None
-            with self._lock:
-                if self._wanted is job:
-                    self._wanted = None
-                    if rh is not None:
-                        self._ready = (rh, key, msg)
-            if rh is not None:
-                self.get_logger().info(f'slots of route {msg.route_id!r} sampled in '
-                                       f'{rh.prepare_s:.2f} s')
+    def _prepare(self, job):
+        """Sample a tube's slots (on the worker); it comes into force at the next report."""
+        key, msg, route = job
+        try:
+            rh = RecedingHorizon(self._scenario, tube_plan_from_msg(msg, route), route,
+                                 np.random.default_rng(self._seed), self._horizon_slots)
+        except Exception as exc:  # a dead worker would never follow a tube again
+            self.get_logger().error(f'tube of {msg.route_id!r} not followed: {exc}')
+            self._diag.report('error', f'tube of {msg.route_id!r} not followed: {exc}')
+            return
+        if self._worker.jobs()[0] is not None:
+            return                 # a newer tube is waiting: this one would not be followed
+        with self._lock:
+            self._ready = (rh, key, msg)
+        self.get_logger().info(f'slots of route {msg.route_id!r} sampled in '
+                               f'{rh.prepare_s:.2f} s')
 
     def _take_ready(self):
         """Put a prepared tube in force (on the callback thread, between two reports)."""
@@ -204,7 +190,7 @@ class RecedingHorizonNode(Node):
         """Status and diagnostics at 1 Hz, also while waiting for inputs."""
         missing = [n for n, v in (('tube', self._rh), ('vehicle', self._vehicles or None),
                                   ('ambulance', self._mt)) if v is None]
-        preparing = self._wanted is not None
+        preparing = any(job is not None for job in self._worker.jobs())
         if missing or self._last is None:
             what = ', '.join(missing) or 'a fresh ambulance report'
             self._diag.report('ok', f'waiting for {what}' +
@@ -233,8 +219,7 @@ class RecedingHorizonNode(Node):
 
     def destroy_node(self):
         """Stop the slot-sampling thread."""
-        self._stop.set()
-        self._worker.join(timeout=2.0)
+        self._worker.stop()
         super().destroy_node()
 
 

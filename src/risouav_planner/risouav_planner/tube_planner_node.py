@@ -12,7 +12,8 @@ from visualization_msgs.msg import MarkerArray
 
 from risouav_planner.conversions import nav_path, route_from_msg, tube_markers, tube_to_msg
 from risouav_planner.errors import RisouavError
-from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, scenario_parameters
+from risouav_planner.ros_util import (Diagnostics, LATCHED_QOS, LatestJobWorker, run_node,
+                                      scenario_parameters)
 
 
 class TubePlanner(Node):
@@ -31,15 +32,11 @@ class TubePlanner(Node):
         self._marker_pub = self.create_publisher(MarkerArray, 'tube_path/markers', LATCHED_QOS)
         self._status_pub = self.create_publisher(MissionStatus, 'tube_planner/status', 10)
         self._lock = threading.Lock()
-        self._pending = None
-        self._wake = threading.Event()
-        self._stop = threading.Event()
         self._vehicle = None
         self._last_good = None
         self.create_subscription(MapRouteMsg, 'route', self._on_route, LATCHED_QOS)
         self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
-        self._worker = threading.Thread(target=self._work, daemon=True)
-        self._worker.start()
+        self._worker = LatestJobWorker(self._plan)
         self._status(MissionStatus.IDLE, 'waiting for a route')
 
     def _status(self, state, message, route_id=''):
@@ -58,9 +55,7 @@ class TubePlanner(Node):
             self._vehicle = msg
 
     def _on_route(self, msg):
-        with self._lock:
-            self._pending = msg
-        self._wake.set()
+        self._worker.submit(msg)
 
     def _start_pose(self):
         """Plan from the UAV's current state when it is flying (a route arriving mid-flight)."""
@@ -69,16 +64,6 @@ class TubePlanner(Node):
         if v is not None and v.armed and v.landed_state == 2:
             return (np.array([v.position.x, v.position.y, v.position.z]), v.yaw)
         return None
-
-    def _work(self):
-        while not self._stop.is_set():
-            if not self._wake.wait(0.2):
-                continue
-            self._wake.clear()
-            with self._lock:
-                msg, self._pending = self._pending, None
-            if msg is not None:
-                self._plan(msg)
 
     def _plan(self, msg):
         from risouav_planner.stage1 import plan_tube
@@ -117,8 +102,7 @@ class TubePlanner(Node):
 
     def destroy_node(self):
         """Stop the planning thread."""
-        self._stop.set()
-        self._worker.join(timeout=2.0)
+        self._worker.stop()
         super().destroy_node()
 
 

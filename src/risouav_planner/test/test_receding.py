@@ -118,3 +118,30 @@ def test_same_reports_and_seed_give_the_same_setpoints(tube):
         np.testing.assert_array_equal(x[0], y[0])
         np.testing.assert_array_equal(x[1], y[1])
         assert x[2:] == y[2:]
+
+
+def test_latest_job_worker_runs_the_newest_waiting_job_only():
+    import threading
+    import time
+    from risouav_planner.ros_util import LatestJobWorker
+    started, release, done = threading.Event(), threading.Event(), []
+
+    def work(job):
+        if job == 'slow':
+            started.set()
+            release.wait(5)
+        done.append(job)
+    w = LatestJobWorker(work)
+    try:
+        w.submit('slow')
+        assert started.wait(5)
+        for job in ('a', 'b', 'c'):          # while 'slow' runs: only the newest is kept
+            w.submit(job)
+        assert w.jobs() == ('c', 'slow')
+        release.set()
+        deadline = time.monotonic() + 5
+        while w.jobs() != (None, None) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert done == ['slow', 'c']
+    finally:
+        w.stop()
