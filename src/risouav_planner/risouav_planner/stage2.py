@@ -646,33 +646,26 @@ def solve_horizon(scenario, tube, route, uav_position, route_time, rng, horizon_
         independent_violations=ind_viol, runtime_s=time.perf_counter() - t0)
 
 
-@dataclass
-class Trajectory:
-    """Stage 2 over the whole route: the first slot of each receding horizon, committed."""
+@dataclass(kw_only=True)
+class Trajectory(Horizon):
+    """
+    Stage 2 over the whole route: the first slot of each receding horizon, committed.
+
+    The per-slot fields are Horizon's, one entry per committed slot (velocities: the step
+    into each slot; independent_*: the paper's choice over all slots; runtime_s: all solves);
+    plus the horizons solved, the whole-route DP optimum of (19) and the preparation time.
+    """
 
     horizons: List[Horizon]
-    slot_index: np.ndarray
-    k: np.ndarray
-    eps: np.ndarray
-    t: np.ndarray
-    positions: np.ndarray
-    yaws: np.ndarray
-    mt_positions: np.ndarray
-    bs_ids: List[str]
-    snr: np.ndarray
-    los_bs_ru: np.ndarray
-    los_ru_mt: np.ndarray
-    cost: np.ndarray
-    reached: np.ndarray
-    valid: np.ndarray
-    handovers: List[dict]
     runtime_per_slot_s: np.ndarray
-    independent_positions: np.ndarray
-    independent_cost: np.ndarray
-    speed_violations_unconstrained: int
     exact_cost: float
     prepare_s: float
     samples_per_slot: int
+
+    @property
+    def speed_violations_unconstrained(self):
+        """Count the steps of the paper's independent choice that break V_max/U_max."""
+        return int(np.sum(self.independent_violations))
 
 
 def run_stage2(scenario, tube, rng, route=None, progress=None, horizon_slots=None,
@@ -721,12 +714,12 @@ def run_stage2(scenario, tube, rng, route=None, progress=None, horizon_slots=Non
                               scenario.limits.u_max)
     exact = float(sum(cands[g].cost[j] for g, j in enumerate(idx) if j >= 0)) \
         if reached.all() else math.inf
+    per_slot = ('slot_index', 'k', 'eps', 't', 'positions', 'yaws', 'velocities', 'yaw_rates',
+                'mt_positions', 'snr', 'los_bs_ru', 'los_ru_mt', 'cost', 'reached', 'valid')
+    runtimes = np.array([h.runtime_s for h in hs])
     return Trajectory(
-        horizons=hs, slot_index=first('slot_index'), k=first('k'), eps=first('eps'),
-        t=first('t'), positions=first('positions'), yaws=first('yaws'),
-        mt_positions=first('mt_positions'), bs_ids=ids, snr=first('snr'),
-        los_bs_ru=first('los_bs_ru'), los_ru_mt=first('los_ru_mt'), cost=first('cost'),
-        reached=first('reached'), valid=first('valid'), handovers=handovers,
-        runtime_per_slot_s=np.array([h.runtime_s for h in hs]), independent_positions=ind_pos,
-        independent_cost=ind_cost, speed_violations_unconstrained=int(viol.sum()),
-        exact_cost=exact, prepare_s=prep, samples_per_slot=b)
+        **{name: first(name) for name in per_slot}, bs_ids=ids, handovers=handovers,
+        independent_positions=ind_pos, independent_cost=ind_cost,
+        independent_violations=np.asarray(viol, bool), runtime_s=float(runtimes.sum()),
+        horizons=hs, runtime_per_slot_s=runtimes, exact_cost=exact, prepare_s=prep,
+        samples_per_slot=b)
