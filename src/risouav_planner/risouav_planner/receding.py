@@ -238,12 +238,12 @@ class VehicleHistory:
         state = np.concatenate([position, velocity, [yaw]]).astype(float)
         if not np.isfinite(t) or not np.isfinite(state).all():
             return False
-        newest = max((x[0] for x in self._states), default=-np.inf)
+        t = float(t)
+        newest = max((x[0] for x in self._states), default=t)
         if t < newest - self.keep:
-            self._states = []        # the clock went back (a replay started over): start again
-        self._states.append((float(t), state))
-        newest = max(newest, float(t))
-        self._states = [x for x in self._states if x[0] >= newest - self.keep]
+            self._states, newest = [], t   # the clock went back (a replay started over)
+        newest = max(newest, t)
+        self._states = [x for x in self._states if x[0] >= newest - self.keep] + [(t, state)]
         return True
 
     def __bool__(self):

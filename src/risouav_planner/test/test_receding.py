@@ -34,6 +34,10 @@ def test_vehicle_history_refuses_non_finite_and_forgets_old_states():
     for i in range(100):
         assert h.add(0.1 * i, [i, 0, 0], [0, 0, 0], 0.0)
     assert h and len(h._states) <= 12
+    # the clock goes back (a replay started over): the new state is kept, the old ones go
+    assert h.add(2.0, [7, 0, 0], [0, 0, 0], 0.0)
+    np.testing.assert_array_equal(h.at(2.0)[0], [7, 0, 0])
+    assert len(h._states) == 1
 
 
 @pytest.mark.parametrize('seed', range(20))
