@@ -180,14 +180,14 @@ def play(records, t0, rate, pubs, clock_pub=None, clock_hz=0.0, order='receive')
     clock never runs ahead of the next record: a replay that falls behind (a loaded machine)
     holds recorded time, so nodes on /clock never see recorded messages as late.
     """
-    stamp = ORDERS[order]
     from rosgraph_msgs.msg import Clock
+    stamp = ORDERS[order]
     wall0 = time.monotonic()
     period = 1.0 / clock_hz if clock_hz > 0 else None
     next_clock = wall0
 
-    def publish_clock(now):
-        recorded = min(t0 + int((now - wall0) * rate * 1e9), stamp(rec))
+    def publish_clock(now, upto):
+        recorded = min(t0 + int((now - wall0) * rate * 1e9), upto)
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(recorded, 1_000_000_000)
         clock_pub.publish(msg)
@@ -197,7 +197,7 @@ def play(records, t0, rate, pubs, clock_pub=None, clock_hz=0.0, order='receive')
         while True:
             now = time.monotonic()
             if clock_pub is not None and now >= next_clock:
-                publish_clock(now)
+                publish_clock(now, stamp(rec))
                 next_clock += period
             if now >= target:
                 break

@@ -113,6 +113,8 @@ def _check_log(log, path):
     if missing:
         raise RisouavError(f'the log has no {", ".join(missing)}: not a recorded mission '
                            f'(topics: {", ".join(sorted(log.channels)) or "none"})', path)
+    if not any(r.channel.topic == INPUTS[0] for r in log.records):
+        raise RisouavError(f'no {INPUTS[0]} message in the log: no route to plan from', path)
     if 'source_stamp' not in log.channels['/setpoint'].schema_text:
         raise RisouavError('its setpoints have no source_stamp (recorded by an older '
                            'receding_horizon): they cannot be matched to their reports', path)
