@@ -299,16 +299,14 @@ def evaluate_flight(scenario, rows, tube, out):
     # Slots: Stage 2's grid of E slots per segment on the route's schedule; a flight sample
     # belongs to the slot whose window (t[g-1], t[g]] holds the ambulance's route time then,
     # so that a slot counts as flown from the telemetry, whatever labels the setpoints carried.
-    e = scenario.planner.slots_per_segment
-    sched = scenario.route.times
-    grid = np.concatenate([sched[k - 1] + np.arange(1, e + 1) / e * (sched[k] - sched[k - 1])
-                           for k in range(1, len(sched))])
+    from risouav_planner.stage2 import slot_schedule
+    ks, eps, grid = slot_schedule(scenario.route.times, scenario.planner.slots_per_segment)
     rt = np.array([r['route_time'] for r in rows])
     g = np.searchsorted(grid, rt, side='left')
     slot_snr = []
     for gi in sorted(set(int(x) for x in g[(rt > 0) & (g < len(grid))])):
         sel = g == gi
-        slot_snr.append({'k': gi // e + 1, 'slot': gi % e + 1,
+        slot_snr.append({'k': int(ks[gi]), 'slot': int(eps[gi]),
                          'snr_db_min': float(np.min(links['snr_db'][sel])),
                          'los': bool(np.all(both[sel]))})
     # Motion on the autopilot's own clock (time_boot), where it is reported.

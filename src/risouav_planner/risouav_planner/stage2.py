@@ -277,15 +277,24 @@ def slot_grid(tube, slots_per_segment):
     """
     key = ('grid', slots_per_segment)
     if key not in tube.slot_cache:
-        e = int(slots_per_segment)
-        k_seg = tube.num_segments
-        k = np.repeat(np.arange(1, k_seg + 1), e)
-        eps = np.tile(np.arange(1, e + 1), k_seg)
-        f = eps / e
-        t = tube.times[k - 1] + f * (tube.times[k] - tube.times[k - 1])
+        k, eps, t = slot_schedule(tube.times, slots_per_segment)
+        f = eps / int(slots_per_segment)
         c = tube.centres[k - 1] + f[:, None] * (tube.centres[k] - tube.centres[k - 1])
         tube.slot_cache[key] = (k, eps, t, c)
     return tube.slot_cache[key]
+
+
+def slot_schedule(times, slots_per_segment):
+    """
+    Segment k (G,), slot eps (G,) and schedule time t (G,) of E slots per segment.
+
+    times: the route's schedule t[0..K]; slot eps of segment k ends at t[k-1] + eps/E T[k].
+    """
+    times = np.asarray(times, float)
+    e = int(slots_per_segment)
+    k = np.repeat(np.arange(1, len(times)), e)
+    eps = np.tile(np.arange(1, e + 1), len(times) - 1)
+    return k, eps, times[k - 1] + eps / e * (times[k] - times[k - 1])
 
 
 def reference_line(tube, t, limits):
