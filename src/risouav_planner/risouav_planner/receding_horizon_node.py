@@ -149,12 +149,17 @@ class RecedingHorizonNode(Node):
 
     # ------------------------------------------------------------------ Stage 2
 
+    @staticmethod
+    def _age(mt, now):
+        """Seconds from an ambulance report's stamp to now (the node's clock)."""
+        return (now - Time.from_msg(mt.header.stamp)).nanoseconds * 1e-9
+
     def _step(self, mt):
         """Plan from one ambulance report and publish its setpoint."""
         if self._rh is None or not self._vehicles:
             return
         now = self.get_clock().now()
-        age = (now - Time.from_msg(mt.header.stamp)).nanoseconds * 1e-9
+        age = self._age(mt, now)
         if age > STALE_AMBULANCE_S:
             # planning from a report that waited in a queue would resume from where the
             # ambulance was, not where it is
@@ -197,7 +202,7 @@ class RecedingHorizonNode(Node):
                               (' (sampling slots)' if preparing else ''))
             return
         now = self.get_clock().now()
-        age = (now - Time.from_msg(self._mt.header.stamp)).nanoseconds * 1e-9
+        age = self._age(self._mt, now)
         if age > STALE_AMBULANCE_S:
             self._diag.report('warn', f'no ambulance report for {age:.1f} s: no setpoints')
             return
