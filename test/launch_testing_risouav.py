@@ -23,7 +23,7 @@ import time
 
 import pytest
 from risouav_bridge.launcher import Launch, LaunchDescription
-from risouav_planner.ros_util import BackgroundNode
+from risouav_planner.ros import BackgroundNode
 
 _ALL_LAUNCHES = []
 SESSION_TOKEN = f'{os.getpid()}-{time.time_ns()}'

@@ -31,7 +31,7 @@ from risouav_bridge.mission import free_udp_port, launch_file_path
 from risouav_fixtures import allocate_domain_id
 from risouav_msgs.msg import (AmbulanceState, MavlinkPacket, MissionStatus, Setpoint, TubePath,
                               VehicleState)
-from risouav_planner.ros_util import LATCHED_QOS
+from risouav_planner.ros import LATCHED_QOS
 from risouav_planner.scenario import load_scenario
 from std_srvs.srv import Trigger
 
@@ -311,7 +311,7 @@ def test_vehicle_restart_new_boot_no_stale_setpoints(launch, test_node, tmp_path
     graph.assert_wait_for('ready', 'risouav_sim', timeout=60)
     t_boot, _ = obs.first(obs.states, t_restart, lambda s: s.link_alive and
                           s.time_boot < old_boot - 1.0, 30, 'new boot not seen')
-    _, new = obs.first(obs.states, t_boot - 0.01, lambda s: s.landed_state == 1, 2,
+    _, new = obs.first(obs.states, t_boot - 0.01, lambda s: s.landed_state == VehicleState.LANDED_STATE_ON_GROUND, 2,
                        'the new boot not reported on the ground')
     assert not new.armed and new.position.z < 0.5
     obs.first(obs.status, t_restart, lambda s: 'rebooted' in s.message, 5,

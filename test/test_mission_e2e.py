@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from risouav_msgs.msg import AmbulanceState, MapRoute, Setpoint, TubePath, VehicleState
 from risouav_planner.flight_check import link_samples, motion_maxima
-from risouav_planner.ros_util import LATCHED_QOS
+from risouav_planner.ros import LATCHED_QOS
 from risouav_planner.scenario import load_scenario
 
 from launch_testing_risouav import stop_process_group
@@ -193,7 +193,7 @@ def test_mission_keeps_los_and_survives_bad_input(tmp_path, test_node):
     assert_flight_ok(figures, report, scenario)
     assert (tmp_path / 'mission' / 'track.csv').exists()
     assert (tmp_path / 'mission' / 'fig6d.png').exists()
-    assert watcher.vehicle is not None and watcher.vehicle.landed_state == 1
+    assert watcher.vehicle is not None and watcher.vehicle.landed_state == VehicleState.LANDED_STATE_ON_GROUND
     assert not watcher.vehicle.armed
 
 

@@ -33,7 +33,7 @@ GROUND_STATION = textwrap.dedent("""
     import sys, time
     import rclpy
     from risouav_msgs.msg import MissionStatus, VehicleState
-    from risouav_planner.ros_util import LATCHED_QOS
+    from risouav_planner.ros import LATCHED_QOS
     rclpy.init()
     node = rclpy.create_node('ground_station')
     def status(msg):

@@ -9,10 +9,10 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from risouav_msgs.msg import AmbulanceState, LinkQuality, PhaseShifts
 from risouav_planner import channel
-from risouav_planner.conversions import point, quaternion_yaw
 from risouav_planner.errors import RisouavError
 from risouav_planner.flight_check import link_samples
-from risouav_planner.ros_util import Diagnostics, run_node, scenario_parameters
+from risouav_planner.ros import (Diagnostics, point, quaternion_yaw, run_node,
+                                 scenario_parameters)
 
 from risouav_beamformer.beamforming import phase_shifts
 

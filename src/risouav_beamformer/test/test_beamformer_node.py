@@ -12,7 +12,7 @@ import pytest
 from rclpy.qos import qos_profile_sensor_data
 from risouav_msgs.msg import AmbulanceState, LinkQuality, PhaseShifts
 from risouav_planner import channel
-from risouav_planner.conversions import yaw_quaternion
+from risouav_planner.ros import yaw_quaternion
 from risouav_planner.scenario import load_scenario
 
 from launch_testing_risouav import wait_until

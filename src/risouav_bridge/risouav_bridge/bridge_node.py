@@ -15,7 +15,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from risouav_msgs.msg import MavlinkPacket, MissionStatus, Setpoint, VehicleState
-from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node
+from risouav_planner.ros import Diagnostics, LATCHED_QOS, run_node
 from std_srvs.srv import Trigger
 
 from risouav_bridge import offboard, px4

@@ -22,9 +22,11 @@ import time
 
 import numpy as np
 
+from risouav_msgs.msg import VehicleState
+
 from risouav_bridge.launcher import find_package_prefix, Launch, LaunchDescription
 from risouav_planner.errors import RisouavError
-from risouav_planner.ros_util import BackgroundNode
+from risouav_planner.ros import BackgroundNode
 
 LAUNCH_FILE = 'mission.launch.yaml'
 # Processes whose loss does not endanger the flight: the mission flies on and reports them.
@@ -53,7 +55,7 @@ class MissionMonitor(BackgroundNode):
     def __init__(self, context, sample_rate=10.0):
         from risouav_msgs.msg import (AmbulanceState, LinkQuality, Setpoint, TubePath,
                                       VehicleState)
-        from risouav_planner.ros_util import LATCHED_QOS
+        from risouav_planner.ros import LATCHED_QOS
         super().__init__(context, 'mission_monitor')
         self.lock = threading.Lock()
         self.vehicle = None
@@ -250,7 +252,8 @@ def run_mission(ns):
         ok, why = monitor.call('/mavlink_bridge/land')
         if not ok:
             raise MissionError(f'land refused: {why}')
-        monitor.wait(lambda m: m.vehicle.landed_state == 1 and not m.vehicle.armed,
+        monitor.wait(lambda m: (m.vehicle.landed_state == VehicleState.LANDED_STATE_ON_GROUND
+                                and not m.vehicle.armed),
                      ns.land_timeout, 'landing and disarm')
         report['completed'] = True
         print('landed and disarmed', flush=True)

@@ -34,7 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 from risouav_bridge.mcap_io import BagWriter, ROSBAG2_CHUNK_SIZE
 from risouav_bridge.mcap_schema import (import_type, INFINITE_DURATION, message_definition,
                                         SchemaNotFound)
-from risouav_planner.ros_util import Diagnostics
+from risouav_planner.ros import Diagnostics
 
 _INFINITE_NS = 9223372036854775807
 

@@ -12,6 +12,7 @@ import signal
 import sys
 
 import numpy as np
+from risouav_msgs.msg import VehicleState
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_bridge_helpers import procs, RosProbe, start_pair  # noqa: E402, F401, I100
@@ -61,7 +62,7 @@ def test_setpoint_silence_holds_and_stream_loss_leaves_offboard(procs):  # noqa:
         assert state.armed and state.mode == 'AUTO.LOITER'
         assert np.linalg.norm(_position(state) - before) < 0.3
         assert np.linalg.norm(_position(state) - held) < 1.0
-        assert not state.landed_state == 1
+        assert not state.landed_state == VehicleState.LANDED_STATE_ON_GROUND
     finally:
         probe.close()
     assert 'Failsafe: offboard signal lost' in sim.output

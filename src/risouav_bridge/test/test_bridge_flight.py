@@ -14,6 +14,7 @@ import os
 import sys
 
 import numpy as np
+from risouav_msgs.msg import VehicleState
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_bridge_helpers import procs, RosProbe, start_pair  # noqa: E402, F401, I100
@@ -94,7 +95,8 @@ def test_offboard_square_land_disarm(procs):  # noqa: F811
         assert reply.success, reply.message
         probe.wait(lambda: probe.step == 'LANDED', 40, 'LANDED')
         state = probe.states[-1]
-        assert not state.armed and state.landed_state == 1 and state.position.z < 0.1, state
+        on_ground = state.landed_state == VehicleState.LANDED_STATE_ON_GROUND
+        assert not state.armed and on_ground and state.position.z < 0.1, state
         assert state.mode == 'AUTO.LAND'
         assert math.isfinite(state.battery_voltage) and state.energy_consumed > 0
     finally:

@@ -12,8 +12,12 @@ bool armed
 string mode
 uint32 custom_mode
 
-# MAV_LANDED_STATE from EXTENDED_SYS_STATE (0 undefined, 1 on ground, 2 in air, 3 takeoff,
-# 4 landing).
+# MAV_LANDED_STATE from EXTENDED_SYS_STATE.
+uint8 LANDED_STATE_UNDEFINED=0
+uint8 LANDED_STATE_ON_GROUND=1
+uint8 LANDED_STATE_IN_AIR=2
+uint8 LANDED_STATE_TAKEOFF=3
+uint8 LANDED_STATE_LANDING=4
 uint8 landed_state
 
 # Position and velocity. ENU, m and m/s.

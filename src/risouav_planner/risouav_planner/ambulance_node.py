@@ -7,7 +7,7 @@ from risouav_msgs.msg import MapRoute as MapRouteMsg
 from std_srvs.srv import Trigger
 
 from risouav_planner.ambulance import AmbulanceDrive
-from risouav_planner.ros_util import Diagnostics, LATCHED_QOS, run_node, to_point
+from risouav_planner.ros import Diagnostics, LATCHED_QOS, point, run_node
 
 
 def _route_from_params(scenario_dir, route_file):
@@ -57,7 +57,7 @@ class Ambulance(Node):
         self._state_pub = self.create_publisher(AmbulanceStateMsg, 'ambulance/state', 10)
         self._route_pub = self.create_publisher(MapRouteMsg, 'ambulance/route', LATCHED_QOS)
         msg = MapRouteMsg(route_id=route_id,
-                          route_points=[to_point(pt) for pt in route.route_points],
+                          route_points=[point(pt) for pt in route.route_points],
                           segment_times=[float(t) for t in route.segment_times])
         msg.header.frame_id = 'map'
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -85,7 +85,7 @@ class Ambulance(Node):
         if self._start is not None:
             elapsed = (self.get_clock().now() - self._start).nanoseconds * 1e-9
         s = self._drive.state_at(elapsed)
-        msg = AmbulanceStateMsg(route_id=self._route_id, position=to_point(s.position),
+        msg = AmbulanceStateMsg(route_id=self._route_id, position=point(s.position),
                                 route_time=s.route_time, segment=s.segment,
                                 segment_fraction=s.segment_fraction,
                                 speed=s.speed if self._start is not None else 0.0,

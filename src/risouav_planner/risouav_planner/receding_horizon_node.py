@@ -20,11 +20,11 @@ from risouav_msgs.msg import AmbulanceState, MissionStatus, Setpoint, TubePath, 
 from risouav_msgs.msg import MapRoute as MapRouteMsg
 from nav_msgs.msg import Path
 
-from risouav_planner.conversions import nav_path, point, route_from_msg, tube_plan_from_msg
 from risouav_planner.errors import RisouavError
 from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
-from risouav_planner.ros_util import (Diagnostics, LATCHED_QOS, LatestJobWorker, run_node,
-                                      scenario_parameters)
+from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, nav_path, point,
+                                 route_from_msg, run_node, scenario_parameters,
+                                 tube_plan_from_msg)
 
 
 # Ambulance reports older than this are not planned from (it reports at 10 Hz).

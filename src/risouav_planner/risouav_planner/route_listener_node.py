@@ -7,7 +7,7 @@ import yaml
 
 from risouav_planner.errors import RisouavError
 from risouav_planner.route import check_route_on_map, make_route
-from risouav_planner.ros_util import Diagnostics, from_point, LATCHED_QOS, run_node, to_point
+from risouav_planner.ros import Diagnostics, from_point, LATCHED_QOS, point, run_node
 
 
 class RouteListener(Node):
@@ -70,7 +70,7 @@ class RouteListener(Node):
                 return
         self._route = route
         msg = MapRouteMsg(route_id=route.route_id,
-                          route_points=[to_point(p) for p in route.route_points],
+                          route_points=[point(p) for p in route.route_points],
                           segment_times=[float(t) for t in route.segment_times])
         msg.header.frame_id = 'map'
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -10,10 +10,10 @@ from risouav_msgs.msg import MissionStatus, TubePath, VehicleState
 from nav_msgs.msg import Path
 from visualization_msgs.msg import MarkerArray
 
-from risouav_planner.conversions import nav_path, route_from_msg, tube_markers, tube_to_msg
 from risouav_planner.errors import RisouavError
-from risouav_planner.ros_util import (Diagnostics, LATCHED_QOS, LatestJobWorker, run_node,
-                                      scenario_parameters)
+from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, nav_path,
+                                 route_from_msg, run_node, scenario_parameters, tube_markers,
+                                 tube_to_msg)
 
 
 class TubePlanner(Node):
@@ -61,7 +61,7 @@ class TubePlanner(Node):
         """Plan from the UAV's current state when it is flying (a route arriving mid-flight)."""
         with self._lock:
             v = self._vehicle
-        if v is not None and v.armed and v.landed_state == 2:
+        if v is not None and v.armed and v.landed_state == VehicleState.LANDED_STATE_IN_AIR:
             return (np.array([v.position.x, v.position.y, v.position.z]), v.yaw)
         return None
 

@@ -6,7 +6,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 import numpy as np
 from risouav_msgs.msg import MapRoute, Setpoint, TubePath, VehicleState
-from risouav_planner.ros_util import LATCHED_QOS
+from risouav_planner.ros import LATCHED_QOS
 from risouav_planner.scenario import load_scenario
 from std_srvs.srv import Trigger
 
@@ -29,7 +29,8 @@ def test_route_to_tube_to_setpoints_and_bad_routes_are_survived(launch, test_nod
     node = test_node.node
     vs_pub = node.create_publisher(VehicleState, 'vehicle_state', 10)
     start = tube.spheres[0].center
-    state = VehicleState(link_alive=True, armed=True, mode='OFFBOARD', landed_state=2)
+    state = VehicleState(link_alive=True, armed=True, mode='OFFBOARD',
+                         landed_state=VehicleState.LANDED_STATE_IN_AIR)
     state.position = Point(x=start.x, y=start.y, z=start.z)
     setpoints = test_node.collect(Setpoint, 'setpoint')
 

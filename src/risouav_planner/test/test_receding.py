@@ -127,7 +127,7 @@ def test_same_reports_and_seed_give_the_same_setpoints(tube):
 def test_latest_job_worker_runs_the_newest_waiting_job_only():
     import threading
     import time
-    from risouav_planner.ros_util import LatestJobWorker
+    from risouav_planner.ros import LatestJobWorker
     started, release, done = threading.Event(), threading.Event(), []
 
     def work(job):

@@ -1,4 +1,4 @@
-"""Conversions between the core's plans and risouav_msgs / standard messages (no rclpy)."""
+"""Conversions between the core's plans and risouav_msgs / standard messages."""
 
 import math
 
@@ -15,6 +15,11 @@ from risouav_planner.route import make_route
 def point(xyz):
     """[x, y(, z)] -> geometry_msgs/Point."""
     return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]) if len(xyz) > 2 else 0.0)
+
+
+def from_point(p):
+    """geometry_msgs/Point -> [x, y, z]."""
+    return [p.x, p.y, p.z]
 
 
 def yaw_quaternion(yaw):

@@ -1,0 +1,92 @@
+"""rclpy node plumbing shared by every RISoUAV node: run loop, QoS, background node, parameters."""
+
+import sys
+import threading
+
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from risouav_planner.errors import RisouavError
+from risouav_planner.scenario import load_scenario
+
+# Latched topics (route, tube path, markers): late joiners get the last message.
+LATCHED_QOS = QoSProfile(
+    depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def run_node(node_factory, args=None, threads=1):
+    """
+    Init rclpy, spin the node, and shut down quietly on SIGINT/SIGTERM (Jazzy main()).
+
+    One thread by default: no node's callback blocks (planning runs on worker threads), and
+    rclpy's MultiThreadedExecutor costs a core's worth of CPU at 100 Hz of /clock.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        executor = (SingleThreadedExecutor() if threads == 1
+                    else MultiThreadedExecutor(num_threads=threads))
+        executor.add_node(node)
+        node.get_logger().info('ready')
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # a node that cannot start says why, once, and exits non-zero
+        print(f'fatal: {exc}', file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def scenario_parameters(node, seed_description):
+    """
+    Declare the read-only `scenario` and `seed` parameters every planning node takes.
+
+    Returns (Scenario, seed). A missing or bad scenario raises RisouavError, which run_node
+    reports as the node's fatal start-up error.
+    """
+    node.declare_parameter('scenario', '', ParameterDescriptor(
+        description='scenario directory (maps/<name>)', read_only=True))
+    node.declare_parameter('seed', 0, ParameterDescriptor(description=seed_description,
+                                                          read_only=True))
+    path = node.get_parameter('scenario').value
+    if not path:
+        raise RisouavError('parameter `scenario` is required (a scenario directory)',
+                           node.get_name())
+    return load_scenario(path), int(node.get_parameter('seed').value)
+
+
+class BackgroundNode:
+    """An rclpy node in a given context, spun by its own executor in a daemon thread."""
+
+    def __init__(self, context, name):
+        self.node = rclpy.create_node(name, context=context)
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set():
+            try:
+                self._executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self._stop.is_set():
+                    return
+                raise
+
+    def destroy(self):
+        """Stop spinning and destroy the node."""
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.node.destroy_node()
