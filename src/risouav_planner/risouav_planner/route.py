@@ -1,8 +1,10 @@
 """The ambulance's map route R[k] with segment travel times T[k] (eq. (13), Table I rows 1-2)."""
 
 from dataclasses import dataclass
+import pathlib
 
 import numpy as np
+import yaml
 
 from risouav_planner.errors import RisouavError
 
@@ -34,8 +36,21 @@ class MapRoute:
         return np.stack([x, y], axis=-1)
 
 
+def _all_numbers(value):
+    """True for a (nested) list/array of real numbers (bool, str, None and dict are not)."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in 'iuf'
+    if isinstance(value, (list, tuple)):
+        return all(_all_numbers(v) for v in value)
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_))
+
+
 def make_route(route_points, segment_times, route_id='', where='route'):
     """Validate and build a MapRoute; raise RisouavError naming the first problem found."""
+    for name, value in (('route_points', route_points), ('segment_times', segment_times)):
+        if not _all_numbers(value):
+            raise RisouavError(f'{name} must be a list of numbers, got {value!r}', where)
     try:
         pts = np.asarray(route_points, dtype=float)
         times = np.asarray(segment_times, dtype=float)
@@ -61,6 +76,54 @@ def make_route(route_points, segment_times, route_id='', where='route'):
             f'segment time T[{k}] must be a positive finite number of seconds, '
             f'got {times[bad[0]]}', where)
     return MapRoute(pts, times, str(route_id))
+
+
+def read_text_file(path, what):
+    """The text of a UTF-8 file; RisouavError (naming the file and what it is) otherwise."""
+    path = pathlib.Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RisouavError(f'cannot read the {what} ({exc.strerror or exc})', str(path))
+    try:
+        return data.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        raise RisouavError(f'the {what} is not UTF-8 text (byte 0x{data[exc.start]:02x} at '
+                           f'offset {exc.start})', str(path))
+
+
+def read_yaml_file(path, what):
+    """The YAML document of a UTF-8 file; RisouavError on unreadable, non-UTF-8 or bad YAML."""
+    text = read_text_file(path, what)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        problem = ' '.join(str(exc).split())
+        raise RisouavError(f'the {what} is not valid YAML ({problem})', str(path))
+
+
+def load_route_file(path):
+    """
+    A route file (route_id, route_points [[x, y], ...], segment_times [T1, ...]) as a MapRoute.
+
+    The route listener's and the ambulance's file input; RisouavError naming the file and the
+    key on any problem.
+    """
+    doc = read_yaml_file(path, 'route file')
+    if not isinstance(doc, dict):
+        raise RisouavError('expected a mapping with route_points and segment_times',
+                           str(path))
+    for key in ('route_points', 'segment_times'):
+        if key not in doc:
+            raise RisouavError(f'{key}: missing', str(path))
+    unknown = sorted(set(doc) - {'route_id', 'route_points', 'segment_times'})
+    if unknown:
+        raise RisouavError(f'{unknown[0]}: unknown key (known: route_id, route_points, '
+                           'segment_times)', str(path))
+    route_id = doc.get('route_id', pathlib.Path(path).stem)
+    if not isinstance(route_id, (str, int)) or isinstance(route_id, bool):
+        raise RisouavError(f'route_id: expected a string, got {route_id!r}', str(path))
+    return make_route(doc['route_points'], doc['segment_times'], route_id, where=str(path))
 
 
 def check_route_on_map(route, scenario, where='route'):

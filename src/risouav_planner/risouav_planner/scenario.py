@@ -9,7 +9,10 @@ settings, the channel settings of eqs. (5)-(9) and the energy weights of eq. (15
 Loading validates everything and raises RisouavError naming the file, the field and what was
 expected: unknown keys (typos), missing keys, NaN/inf, non-positive T[k], fewer than two route
 points, Z_min >= Z_max, an empty or unreadable map, a route point, base station or UAV start
-inside a building.
+inside a building; physically impossible values (a negative or inverted altitude band, a
+start above Z_max or outside the map, a base station outside the map, element counts, sample
+counts and heights far beyond any real system: see _CAPS), a missing section, a file that is
+not UTF-8.
 
 W_max: the paper gives W_max = pi/6 rad per slot. We read "slot" as a Stage 2 slot, whose mean
 duration is sum_k T[k] / (K E), so ``w_max_per_slot`` in the file becomes
@@ -22,11 +25,10 @@ import math
 import pathlib
 
 import numpy as np
-import yaml
 
 from risouav_planner.errors import RisouavError
-from risouav_planner.route import make_route, MapRoute
-from risouav_planner.world import World
+from risouav_planner.route import make_route, MapRoute, read_yaml_file
+from risouav_planner.world import MAX_COORD, World
 
 
 @dataclass(frozen=True)
@@ -154,6 +156,16 @@ _SCHEMA = {
 }
 _BS_KEYS = {'id': _REQ, 'position': _REQ, 'tx_power_dbm': _OPT}
 
+# Upper bounds far beyond any real system (a typo of a few orders of magnitude, or a value
+# that would exhaust memory, is refused with its name rather than planned with).
+_CAPS = {
+    'channel.num_elements': 1 << 20,        # a 1024 x 1024 RIS
+    'planner.samples_per_point': 100_000, 'planner.samples_per_slot': 100_000,
+    'planner.slots_per_segment': 10_000, 'planner.max_draws': 10_000_000,
+}
+MAX_ALTITUDE = 10_000.0  # m (Z_max, station and start heights)
+MAX_SPEED = 1000.0       # m/s (V_max, U_max) and m/s^2 (accelerations)
+
 
 class _Reader:
     """Typed field access that names file and field in every error."""
@@ -175,37 +187,57 @@ class _Reader:
                 known = ', '.join(sorted(schema))
                 self.fail(f'{prefix}{k}', f'a known key (unknown key; known: {known})')
         for k, req in schema.items():
-            if req is _REQ and k not in mapping:
-                self.fail(f'{prefix}{k}', 'this key (missing)')
+            if (req is _REQ or isinstance(req, dict)) and k not in mapping:
+                what = 'this section (missing)' if isinstance(req, dict) else 'this key (missing)'
+                self.fail(f'{prefix}{k}', what)
 
-    def number(self, d, key, prefix, positive=False, nonneg=False):
+    def number(self, d, key, prefix, positive=False, nonneg=False, maximum=None):
         v = d[key]
         fld = prefix + key
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.fail(fld, 'a number', v)
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:   # an integer beyond float range
+            self.fail(fld, 'a finite number', v)
         if not math.isfinite(v):
             self.fail(fld, 'a finite number', v)
         if positive and v <= 0:
             self.fail(fld, 'a positive number', v)
         if nonneg and v < 0:
             self.fail(fld, 'a non-negative number', v)
+        if maximum is not None and abs(v) > maximum:
+            self.fail(fld, f'a number of magnitude at most {maximum:g}', v)
         return v
 
     def integer(self, d, key, prefix, minimum=1):
         v = d[key]
+        cap = _CAPS.get(prefix + key)
         if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
             self.fail(prefix + key, f'an integer >= {minimum}', v)
+        if cap is not None and v > cap:
+            self.fail(prefix + key, f'an integer <= {cap} (a real system has far fewer)', v)
         return int(v)
 
-    def vector(self, v, n, fld):
+    def vector(self, v, n, fld, maximum=MAX_COORD):
         if not isinstance(v, (list, tuple)) or len(v) != n or any(
                 isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
             self.fail(fld, f'a list of {n} numbers', v)
-        arr = np.asarray(v, dtype=float)
+        try:
+            arr = np.asarray(v, dtype=float)
+        except OverflowError:
+            self.fail(fld, f'a list of {n} finite numbers', v)
         if not np.isfinite(arr).all():
             self.fail(fld, f'a list of {n} finite numbers', v)
+        if np.abs(arr).max() > maximum:
+            self.fail(fld, f'coordinates within {maximum:g} m of the origin', v)
         return arr
+
+    def string(self, d, key, prefix, default=None):
+        v = d.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (str, int, float)) or v == '':
+            self.fail(prefix + key, 'a non-empty string', v)
+        return str(v)
 
 
 def load_scenario(path):
@@ -217,17 +249,13 @@ def load_scenario(path):
     path = pathlib.Path(path)
     yml = path / 'scenario.yaml' if path.is_dir() else path
     rd = _Reader(yml)
-    try:
-        text = yml.read_text()
-    except OSError as exc:
-        raise RisouavError(f'cannot read the scenario file ({exc.strerror})', str(yml))
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise RisouavError(f'not valid YAML ({exc})', str(yml))
+    doc = read_yaml_file(yml, 'scenario file')
     if doc is None:
         raise RisouavError('the scenario file is empty', str(yml))
     rd.keys(doc, _SCHEMA, '')
+    name = doc['name']
+    if not isinstance(name, str) or not name:
+        rd.fail('name', 'a non-empty string', name)
     for sect, schema in _SCHEMA.items():
         if isinstance(schema, dict) and sect in doc:
             rd.keys(doc[sect], schema, f'{sect}.')
@@ -267,6 +295,15 @@ def load_scenario(path):
         element_spacing=rd.number(c, 'element_spacing', p, positive=True),
         num_elements=rd.integer(c, 'num_elements', p),
         snr_min_db=rd.number(c, 'snr_min_db', p), heading_model=model)
+    for key, lo, hi in (('p_bs_dbm', -100.0, 100.0), ('noise_dbm', -250.0, 100.0),
+                        ('rho_db', -200.0, 200.0), ('gamma', 0.5, 10.0),
+                        ('wavelength', 1e-4, 10.0), ('snr_min_db', -100.0, 200.0)):
+        v = getattr(channel, key)
+        if not lo <= v <= hi:
+            rd.fail(p + key, f'a value in [{lo:g}, {hi:g}] (physically plausible)', v)
+    if channel.element_spacing > 100 * channel.wavelength:
+        rd.fail(p + 'element_spacing', 'a spacing of at most 100 wavelengths',
+                channel.element_spacing)
     e = doc['energy']
     lit = e.get('literal_sum', False)
     if not isinstance(lit, bool):
@@ -305,8 +342,9 @@ def load_scenario(path):
                 or t <= 0:
             rd.fail(f'route.segment_times[{i}]',
                     f'T[{i + 1}] as a positive finite number of seconds', t)
-    route = make_route(pts, times, r.get('id', doc['name']), where=f'{yml}: route')
-    mt_height = rd.number(r, 'mt_height', 'route.', nonneg=True) if 'mt_height' in r else 1.5
+    route = make_route(pts, times, rd.string(r, 'id', 'route.', name), where=f'{yml}: route')
+    mt_height = (rd.number(r, 'mt_height', 'route.', nonneg=True, maximum=100.0)
+                 if 'mt_height' in r else 1.5)
     ground = np.column_stack([pts, np.full(len(pts), mt_height)])
     inside = world.inside(ground)
     for k in np.flatnonzero(inside):
@@ -318,8 +356,8 @@ def load_scenario(path):
     # --- limits
     lm = doc['limits']
     p = 'limits.'
-    z_min = rd.number(lm, 'z_min', p)
-    z_max = rd.number(lm, 'z_max', p)
+    z_min = rd.number(lm, 'z_min', p, nonneg=True, maximum=MAX_ALTITUDE)
+    z_max = rd.number(lm, 'z_max', p, positive=True, maximum=MAX_ALTITUDE)
     if not z_min < z_max:
         rd.fail('limits.z_min', f'Z_min < Z_max (z_max = {z_max})', z_min)
     if ('w_max' in lm) == ('w_max_per_slot' in lm):
@@ -333,13 +371,16 @@ def load_scenario(path):
         w_slot = rd.number(lm, 'w_max_per_slot', p, positive=True)
         w_max = w_slot / slot
     limits = UavLimits(
-        v_max=rd.number(lm, 'v_max', p, positive=True),
-        u_max=rd.number(lm, 'u_max', p, positive=True), w_max=w_max,
-        v_dot_max=rd.number(lm, 'v_dot_max', p, positive=True),
-        u_dot_max=rd.number(lm, 'u_dot_max', p, positive=True),
-        w_dot_max=rd.number(lm, 'w_dot_max', p, positive=True),
-        z_min=z_min, z_max=z_max, clearance=rd.number(lm, 'clearance', p, nonneg=True),
+        v_max=rd.number(lm, 'v_max', p, positive=True, maximum=MAX_SPEED),
+        u_max=rd.number(lm, 'u_max', p, positive=True, maximum=MAX_SPEED), w_max=w_max,
+        v_dot_max=rd.number(lm, 'v_dot_max', p, positive=True, maximum=MAX_SPEED),
+        u_dot_max=rd.number(lm, 'u_dot_max', p, positive=True, maximum=MAX_SPEED),
+        w_dot_max=rd.number(lm, 'w_dot_max', p, positive=True, maximum=MAX_SPEED),
+        z_min=z_min, z_max=z_max,
+        clearance=rd.number(lm, 'clearance', p, nonneg=True, maximum=100.0),
         w_max_per_slot=w_slot)
+    if w_max > MAX_SPEED:
+        rd.fail('limits.w_max', f'a yaw rate of at most {MAX_SPEED:g} rad/s', w_max)
 
     # --- base stations
     bss = doc['base_stations']
@@ -349,29 +390,35 @@ def load_scenario(path):
     for i, b in enumerate(bss):
         pre = f'base_stations[{i}].'
         rd.keys(b, _BS_KEYS, pre)
-        bid = str(b['id'])
+        bid = rd.string(b, 'id', pre)
         if bid in seen:
             rd.fail(pre + 'id', 'a unique id', bid)
         seen.add(bid)
         pos = rd.vector(b['position'], 3, pre + 'position')
+        if not world.contains_xy(pos[None, :2])[0] or not 0.0 <= pos[2] <= MAX_ALTITUDE:
+            rd.fail(pre + 'position', 'a base station inside map.bounds, at a height in '
+                    f'[0, {MAX_ALTITUDE:g}] m', pos.tolist())
         if world.inside(pos)[0]:
             rd.fail(pre + 'position', 'a base station outside every building (on a mast '
                     'above the roof, say)', pos.tolist())
-        txp = rd.number(b, 'tx_power_dbm', pre) if 'tx_power_dbm' in b else channel.p_bs_dbm
+        txp = (rd.number(b, 'tx_power_dbm', pre, maximum=100.0) if 'tx_power_dbm' in b
+               else channel.p_bs_dbm)
         stations.append(BaseStation(bid, pos, txp))
 
     # --- UAV start
     u = doc['uav']
     start = rd.vector(u['start'], 3, 'uav.start')
-    yaw = rd.number(u, 'start_yaw', 'uav.')
+    yaw = rd.number(u, 'start_yaw', 'uav.', maximum=100.0)
+    if not world.contains_xy(start[None, :2])[0] or not 0.0 <= start[2] <= limits.z_max:
+        rd.fail('uav.start', f'a start inside map.bounds at a height in [0, Z_max = '
+                f'{limits.z_max:g}] m', start.tolist())
     if not world.points_clear(start, limits.clearance)[0]:
         rd.fail('uav.start', f'a start position outside every building and more than the '
                 f'clearance {limits.clearance} m from all', start.tolist())
 
-    name = doc['name']
-    if not isinstance(name, str) or not name:
-        rd.fail('name', 'a non-empty string', name)
     desc = doc.get('description', '')
+    if not isinstance(desc, (str, type(None))):
+        rd.fail('description', 'a text', desc)
     return Scenario(
         name=name, directory=directory, world=world, base_stations=stations, route=route,
         uav_start=start, uav_start_yaw=yaw, limits=limits, planner=planner, channel=channel,

@@ -538,13 +538,17 @@ def _rotation_z_to(u):
     return np.eye(3) + vx + vx @ vx * (1.0 / (1.0 + c))
 
 
+MAX_BUILDING_HEIGHT = 2000.0   # m; the tallest building is 828 m
+MAX_COORD = 1.0e6              # m from the local ENU origin
+
+
 def load_geojson(path):
     """Footprints [(shapely Polygon, height)] of a GeoJSON FeatureCollection; validated."""
     path = pathlib.Path(path)
     where = str(path)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
+        data = json.loads(path.read_bytes().decode('utf-8'))
+    except (OSError, ValueError) as exc:   # UnicodeDecodeError and JSONDecodeError included
         raise RisouavError(f'cannot read the buildings GeoJSON ({exc})', where)
     if not isinstance(data, dict) or data.get('type') != 'FeatureCollection':
         raise RisouavError('expected a GeoJSON FeatureCollection', where)
@@ -554,22 +558,26 @@ def load_geojson(path):
     out = []
     for i, f in enumerate(feats):
         fw = f'{where}: features[{i}]'
+        if not isinstance(f, dict) or not isinstance(f.get('properties') or {}, dict):
+            raise RisouavError('expected a GeoJSON Feature with properties', fw)
         try:
             geom = shapely_shape(f['geometry'])
         except Exception as exc:  # shapely raises several types for bad geometry
             raise RisouavError(f'geometry: expected a GeoJSON Polygon ({exc})', fw)
         h = (f.get('properties') or {}).get('height')
         if not isinstance(h, (int, float)) or isinstance(h, bool) or not np.isfinite(h) \
-                or h <= 0:
+                or h <= 0 or h > MAX_BUILDING_HEIGHT:
             raise RisouavError(f'properties.height: expected a positive finite number of '
-                               f'metres, got {h!r}', fw)
+                               f'metres up to {MAX_BUILDING_HEIGHT:g}, got {h!r}', fw)
         polys = list(geom.geoms) if geom.geom_type == 'MultiPolygon' else [geom]
         for poly in polys:
             if poly.geom_type != 'Polygon' or not poly.is_valid or poly.area <= 0:
                 raise RisouavError('geometry: expected a valid Polygon or MultiPolygon with '
                                    'positive area', fw)
-            if not np.isfinite(np.asarray(poly.exterior.coords)).all():
-                raise RisouavError('geometry: coordinates must be finite', fw)
+            xy = np.asarray(poly.exterior.coords)
+            if not np.isfinite(xy).all() or np.abs(xy).max() > MAX_COORD:
+                raise RisouavError(f'geometry: coordinates must be finite and within '
+                                   f'{MAX_COORD:g} m of the origin', fw)
             out.append((poly, float(h)))
     return out
 
