@@ -19,7 +19,7 @@ import numpy as np
 
 os.environ.setdefault('MAVLINK20', '1')
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-from risouav_bridge.mission import free_udp_port  # noqa: E402
+from risouav_bridge.run.launcher import free_udp_port  # noqa: E402
 
 MEASURE_S = 5.0
 LATENCY_SAMPLES = 150

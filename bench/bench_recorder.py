@@ -76,7 +76,7 @@ def _throughput(size, rate, seconds, executor='single', stall=0.0):
     scheduler stall on a loaded machine would.
     """
     from mcap_test_util import Proc, start_recorder
-    from risouav_bridge.mcap_io import read_log
+    from risouav_bridge.log.mcap_io import read_log
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(1, 100))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     with tempfile.TemporaryDirectory() as tmp:
@@ -177,8 +177,8 @@ def _mission_minute(compression):
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path
     from rclpy.serialization import serialize_message
-    from risouav_bridge.mcap_io import BagWriter
-    from risouav_bridge.mcap_schema import default_qos, message_definition
+    from risouav_bridge.log.mcap_io import BagWriter
+    from risouav_bridge.log.mcap_schema import default_qos, message_definition
     from risouav_msgs.msg import (AmbulanceState, LinkQuality, MavlinkPacket, Setpoint,
                                   TubePath, VehicleState)
     import mcap_test_publisher

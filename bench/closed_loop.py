@@ -65,9 +65,10 @@ class Flight:
 
 def sim_limits(scenario):
     """The simulated vehicle's Limits from the scenario's (as risouav_sim --scenario does)."""
-    from risouav_bridge.sim_vehicle import Limits
+    from risouav_bridge.sim import config
     lim = scenario.limits
-    return Limits(lim.v_max, lim.u_max, lim.w_max, lim.v_dot_max, lim.u_dot_max, lim.w_dot_max)
+    return config.sim_limits(lim.v_max, lim.u_max, lim.w_max, lim.v_dot_max, lim.u_dot_max,
+                             lim.w_dot_max)
 
 
 def _spans(t, ok):
@@ -89,7 +90,7 @@ def fly(scenario=None, seed=0, late_factor=1.0, stops=None, delay=0.0, tube=None
     The vehicle starts hovering at the tube's start pose; the ambulance leaves R[0] after
     hover_s + delay seconds. Returns a Flight.
     """
-    from risouav_bridge.sim_vehicle import Dynamics, PositionController, Target
+    from risouav_bridge.sim.airframe import Dynamics, PositionController, Target
     from risouav_planner import stage1
     from risouav_planner.ambulance import AmbulanceDrive
     from risouav_planner.flight_check import link_samples, motion_maxima, percentile_summary

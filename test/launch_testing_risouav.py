@@ -22,7 +22,7 @@ import subprocess
 import time
 
 import pytest
-from risouav_bridge.launcher import Launch, LaunchDescription
+from risouav_bridge.run.launcher import Launch, LaunchDescription
 from risouav_planner.ros import BackgroundNode
 
 _ALL_LAUNCHES = []

@@ -16,7 +16,7 @@ import threading
 import uuid
 
 import pytest
-from risouav_bridge.mission import free_udp_port
+from risouav_bridge.run.launcher import free_udp_port
 
 from launch_testing_risouav import stop_process_group
 

@@ -25,9 +25,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 import pytest
 from rclpy.serialization import deserialize_message
-from risouav_bridge import px4
-from risouav_bridge.mcap_io import read_log
-from risouav_bridge.mission import free_udp_port, launch_file_path
+from risouav_bridge.log.mcap_io import read_log
+from risouav_bridge.mavlink import px4
+from risouav_bridge.run.launcher import free_udp_port, launch_file_path
 from risouav_fixtures import allocate_domain_id
 from risouav_msgs.msg import (AmbulanceState, MavlinkPacket, MissionStatus, Setpoint, TubePath,
                               VehicleState)

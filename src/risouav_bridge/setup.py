@@ -27,11 +27,11 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'mavlink_bridge = risouav_bridge.bridge_node:main',
-            'risouav_sim = risouav_bridge.sim_vehicle:main',
-            'risouav = risouav_bridge.cli:main',
-            'risouav_fault_proxy = risouav_bridge.udp_fault_proxy:main',
-            'mcap_recorder = risouav_bridge.recorder_node:main',
+            'mavlink_bridge = risouav_bridge.mavlink.bridge_node:main',
+            'risouav_sim = risouav_bridge.sim.main:main',
+            'risouav = risouav_bridge.cli.main:main',
+            'risouav_fault_proxy = risouav_bridge.run.fault_proxy:main',
+            'mcap_recorder = risouav_bridge.log.recorder_node:main',
         ],
     },
 )

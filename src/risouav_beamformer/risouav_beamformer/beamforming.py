@@ -10,10 +10,11 @@ gain they lose. At the paper's geometry (lambda = 1 cm, d = lambda / 2; UAV at 1
 300 m away, ambulance 60 m aside) the array centred under the UAV loses 0.001 dB at M = 64,
 0.27 dB at M = 256 (1.28 m, Fraunhofer distance 2 L^2 / lambda = 328 m), 4.5 dB at M = 512
 and 12.4 dB at M = 1024: beyond a few hundred elements (17) is far from optimal there
-(see test_beamforming.py and bench/bench_physics.py).
+(see src/risouav_beamformer/test/test_beamforming.py and bench/bench_physics.py).
 """
 
 import numpy as np
+from risouav_planner.channel import direction_cosines
 
 TWO_PI = 2.0 * np.pi
 
@@ -87,7 +88,6 @@ def far_field_error(uav, yaw, mt, bs, num_elements, element_spacing, wavelength,
     phase), efficiency = |sum e^{j err_m}| / M (1 = coherent) and loss_db = -20 log10 of it,
     for the direction cosines of ``model`` ('geometric' or 'paper') at the UAV position.
     """
-    from risouav_planner.channel import direction_cosines
     phi_in, phi_out = direction_cosines(np.asarray(uav, float)[None], np.array([yaw]),
                                         np.asarray(bs, float), np.asarray(mt, float)[None],
                                         model)

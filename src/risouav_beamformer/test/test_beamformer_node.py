@@ -1,7 +1,6 @@
 """The beamformer node with real rclpy: coherent phases for the flown pose, garbage survived."""
 
 import math
-import os
 import subprocess
 import time
 
@@ -17,13 +16,15 @@ from risouav_planner.scenario import load_scenario
 
 from launch_testing_risouav import wait_until
 
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..', '..'))
-SCENARIO = os.path.join(ROOT, 'maps', 'dense_urban')
+
+@pytest.fixture
+def scenario_dir(maps_dir):
+    return maps_dir / 'dense_urban'
 
 
 @pytest.fixture
-def beamformer(ros_domain):
-    proc = subprocess.Popen(['beamformer', '--ros-args', '-p', f'scenario:={SCENARIO}'],
+def beamformer(ros_domain, scenario_dir):
+    proc = subprocess.Popen(['beamformer', '--ros-args', '-p', f'scenario:={scenario_dir}'],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     yield proc
     proc.terminate()
@@ -38,8 +39,9 @@ def pose(x, y, z, yaw):
     return msg
 
 
-def test_phase_shifts_focus_the_flown_geometry_and_garbage_is_survived(beamformer, test_node):
-    sc = load_scenario(SCENARIO)
+def test_phase_shifts_focus_the_flown_geometry_and_garbage_is_survived(
+        beamformer, test_node, scenario_dir):
+    sc = load_scenario(scenario_dir)
     node = test_node.node
     mt_pub = node.create_publisher(AmbulanceState, 'ambulance/state', 10)
     pose_pub = node.create_publisher(PoseStamped, 'vehicle_pose', qos_profile_sensor_data)

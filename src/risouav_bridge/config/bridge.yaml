@@ -1,4 +1,4 @@
-# Parameters of mavlink_bridge (risouav_bridge/bridge_node.py). ENU metres, seconds.
+# Parameters of mavlink_bridge (risouav_bridge/mavlink/bridge_node.py). ENU metres, seconds.
 mavlink_bridge:
   ros__parameters:
     connection: "udpin:0.0.0.0:14540"   # where PX4 SITL's offboard link sends

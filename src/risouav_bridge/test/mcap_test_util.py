@@ -5,7 +5,7 @@ import signal
 import subprocess
 import sys
 
-from risouav_bridge.launcher import ProcessSpec, RunningProcess
+from risouav_bridge.run.launcher import ProcessSpec, RunningProcess
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 

@@ -5,7 +5,7 @@ import sys
 import time
 
 import pytest
-from risouav_bridge.mission import free_udp_port
+from risouav_bridge.run.launcher import free_udp_port
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mcap_test_util import Proc  # noqa: E402

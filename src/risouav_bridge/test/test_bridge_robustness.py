@@ -19,8 +19,8 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_bridge_helpers import (  # noqa: E402, F401, I100
     procs, RosProbe, sim_counters, sim_port, start_pair)
 
-from risouav_bridge import px4  # noqa: E402
-from risouav_bridge.mavlink_link import MavlinkLink  # noqa: E402
+from risouav_bridge.mavlink import px4  # noqa: E402
+from risouav_bridge.mavlink.link import MavlinkLink  # noqa: E402
 
 
 def _position(state):

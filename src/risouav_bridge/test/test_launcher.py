@@ -7,7 +7,7 @@ import textwrap
 
 import pytest
 
-from risouav_bridge.launcher import Launch, LaunchDescription, parse_launch_arguments
+from risouav_bridge.run.launcher import Launch, LaunchDescription, parse_launch_arguments
 from risouav_planner.errors import RisouavError
 
 

@@ -9,9 +9,9 @@ import subprocess
 
 from geometry_msgs.msg import Point, PoseStamped
 from rclpy.serialization import serialize_message
-from risouav_bridge.log_tools import export, log_summary
-from risouav_bridge.mcap_io import BagWriter, read_log
-from risouav_bridge.mcap_schema import default_qos, message_definition
+from risouav_bridge.log.mcap_io import BagWriter, read_log
+from risouav_bridge.log.mcap_schema import default_qos, message_definition
+from risouav_bridge.log.tools import export, log_summary, slot_minima
 from risouav_msgs.msg import AmbulanceState, LinkQuality, Setpoint, TubePath, TubeSphere
 from risouav_msgs.msg import VehicleState
 
@@ -116,7 +116,6 @@ def test_recover_cli_on_killed_file(tmp_path):
 
 
 def test_slot_minima_group_link_samples_by_the_setpoint_in_force():
-    from risouav_bridge.log_tools import slot_minima
     t_sp = [0.0, 1.0, 2.0, 3.0]
     labels = [(0, 0), (1, 1), (1, 2), (1, 2)]
     t_link = [0.5, 1.1, 1.5, 2.2, 2.9, 3.5]

@@ -1,22 +1,30 @@
 """MCAP core without ROS graph: schema text, QoS metadata, writer, linear scan, recovery."""
 
 import os
-import sys
 
+from geometry_msgs.msg import Point, Twist, Vector3
 from mcap.reader import make_reader
 import pytest
 from rclpy.serialization import serialize_message
-from risouav_bridge.mcap_io import BagWriter, McapCorrupt, read_log, recover
-from risouav_bridge.mcap_schema import (default_qos, message_definition,
-                                        qos_profiles_from_yaml, qos_profiles_to_yaml,
-                                        SchemaNotFound)
+from risouav_bridge.log.mcap_io import BagWriter, iter_file, McapCorrupt, read_log, recover
+from risouav_bridge.log.mcap_schema import (default_qos, message_definition,
+                                            qos_profiles_from_yaml, qos_profiles_to_yaml,
+                                            SchemaNotFound)
+from risouav_msgs.msg import TubePath, TubeSphere
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from std_msgs.msg import String
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..', '..',
-                                'test'))
-import sample_messages  # noqa: E402
+
+def _tube_path():
+    """Build a TubePath with its nested types filled in: the stored schema must hold them."""
+    msg = TubePath(route_id='dense_urban/A-B', energy=123.25, seed=42, segment_times=[8.0, 5.2],
+                   valid_chains='340282366920938463463374607431768211457')
+    msg.header.stamp.sec = 17
+    msg.spheres.append(TubeSphere(k=1, center=Point(x=1.5, y=-2.0, z=41.0), radius=15.0,
+                                  yaw=0.1, bs_id='bs1', snr_db=4.5))
+    msg.inputs.append(Twist(linear=Vector3(x=0.5, y=-0.25, z=0.125), angular=Vector3(z=0.01)))
+    return msg
 
 
 def test_schema_text_is_rosbag2s_concatenation():
@@ -66,7 +74,7 @@ def _write_bag(path, n=500, **kw):
     enc2, text2 = message_definition('risouav_msgs/msg/TubePath')
     k2 = w.add_topic('/tube_path', 'risouav_msgs/msg/TubePath', enc2, text2,
                      [default_qos(durability='transient_local', depth=1)], latched_depth=1)
-    w.write(k2, 1000, 900, serialize_message(sample_messages.tube_path()))
+    w.write(k2, 1000, 900, serialize_message(_tube_path()))
     for i in range(n):
         w.write(k, 2000 + i * 1000, 1900 + i * 1000, serialize_message(String(data=f'm{i}')),
                 i)
@@ -86,7 +94,7 @@ def test_writer_output_reads_in_rosbags_and_mcap(tmp_path):
                 for c, _, raw in reader.messages()]
     assert sum(1 for t, _ in msgs if t == '/chatter') == 500
     tube = [m for t, m in msgs if t == '/tube_path'][0]
-    assert tube.valid_chains == sample_messages.tube_path().valid_chains
+    assert tube.valid_chains == _tube_path().valid_chains
     with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as f:
         reader = make_reader(f)
         assert reader.get_header().profile == 'ros2'
@@ -154,8 +162,7 @@ def test_damaged_chunk_is_reported_not_decoded(tmp_path):
     assert log.counts()['/chatter'] == 200
     assert 'CRC mismatch' in log.problems[0].what
     with pytest.raises(McapCorrupt, match='not an MCAP file'):
-        list(__import__('risouav_bridge.mcap_io', fromlist=['x']).iter_file(
-            _junk(tmp_path)))
+        list(iter_file(_junk(tmp_path)))
 
 
 def _junk(tmp_path):

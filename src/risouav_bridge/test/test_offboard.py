@@ -4,9 +4,10 @@ import math
 
 import numpy as np
 
-from risouav_bridge import offboard, px4
-from risouav_bridge.mavlink_link import MavlinkLink
-from risouav_bridge.sim_vehicle import SimVehicle
+from risouav_bridge.mavlink import offboard, px4
+from risouav_bridge.mavlink.link import MavlinkLink
+from risouav_bridge.sim.config import SimConfig
+from risouav_bridge.sim.vehicle import SimVehicle
 
 
 class Loop:
@@ -20,7 +21,7 @@ class Loop:
     def __init__(self, **sim_args):
         self.gcs = MavlinkLink('udpin:127.0.0.1:0', 1, 191)
         self.vlink = MavlinkLink(f'udpout:127.0.0.1:{self.gcs.local_port}', 1, 1)
-        self.sim = SimVehicle(self.vlink, log=lambda s: None, **sim_args)
+        self.sim = SimVehicle(self.vlink, SimConfig(**sim_args), log=lambda s: None)
         self.v = offboard.Vehicle()
         self.t = 0.0
         self.k = 0
@@ -183,7 +184,7 @@ def test_stale_setpoints_are_never_replayed():
             if seq.stale and not seen:
                 seen.append(loop.v.position.copy())
         loop.run(seq, 0.4, on_tick=watch)  # now the setpoint is 0.7 s old
-        assert seq.stale and seq.status[0] == offboard.STATUS_OF_STEP[offboard.HOLDING]
+        assert seq.stale and seq.status[0] == offboard.HOLDING
         assert np.allclose(seq.target.position, seen[0], atol=0.2)  # held where it was
         assert seq.target.position[0] < 3.5  # not the stale target x = 4
         seq.on_setpoint(loop.t, [2.0, 0.0, 3.0])

@@ -5,7 +5,7 @@ import math
 from hypothesis import given, strategies as st
 import numpy as np
 
-from risouav_bridge import px4
+from risouav_bridge.mavlink import px4
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
 

@@ -8,6 +8,8 @@ import sys
 
 from geometry_msgs.msg import PoseStamped
 from rclpy.serialization import deserialize_message
+from risouav_bridge.log.mcap_io import McapCorrupt, read_log
+from risouav_bridge.log.recorder_node import SequenceGaps
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
@@ -83,7 +85,6 @@ def test_sigterm_finalises_and_zstd_split_repeats_latched(ros_domain, tmp_path):
     assert code == 0, output
     files = sorted(p for p in os.listdir(out) if p.endswith('.mcap'))
     assert len(files) >= 2, files
-    from risouav_bridge.mcap_io import read_log
     for name in files:
         log = read_log(out / name)
         assert not log.problems, log.problems
@@ -96,7 +97,6 @@ def test_sigkill_leaves_a_file_recover_makes_valid(ros_domain, tmp_path):
     out, code, output = _record(tmp_path, signal.SIGKILL, flush_interval=0.5)
     assert code == -signal.SIGKILL
     mcap = out / 'flight_0.mcap'
-    from risouav_bridge.mcap_io import McapCorrupt, read_log
     log = read_log(mcap)
     assert log.problems and isinstance(log.problems[0], McapCorrupt)
     assert 'without footer' in str(log.problems[0])
@@ -179,7 +179,6 @@ def test_stop_right_after_a_burst_keeps_every_acknowledged_message(ros_domain, t
 
 
 def test_sequence_gaps_count_missing_numbers_of_single_publishers():
-    from risouav_bridge.recorder_node import SequenceGaps
     gaps = SequenceGaps()
     for seq in (5, 6, 7, 10, 11, 15):  # first number seen is the reference: no gap before 5
         gaps.see(0, seq)

@@ -7,9 +7,9 @@ import subprocess
 import sys
 
 from rclpy.serialization import serialize_message
-from risouav_bridge.mcap_io import BagWriter, read_log
-from risouav_bridge.mcap_schema import default_qos, message_definition
-from risouav_bridge.replay import parse_remaps, replay_qos, select
+from risouav_bridge.log.mcap_io import BagWriter, read_log, Record
+from risouav_bridge.log.mcap_schema import default_qos, message_definition
+from risouav_bridge.log.replay import parse_remaps, replay_qos, select
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mcap_test_publisher import latched_messages, VOLATILE, volatile_message  # noqa: E402
@@ -104,7 +104,6 @@ def test_selection_remap_and_qos_rules(tmp_path):
     assert all(1_500_000_000 <= r.log_time < 2_000_000_000 for r in part)
     assert len(part) == 5 * 50
     # at publish time: the order and spacing the publishers had, without the recorder's delay
-    from risouav_bridge.mcap_io import Record
     late = Record(log.records[0].channel, 3_000_000_000, 1_000_000_000, 0, b'')
     early = Record(log.records[0].channel, 2_000_000_000, 2_000_000_000, 1, b'')
     assert select([late, early], 0.0, 0.0)[0] == [early, late]

@@ -4,15 +4,19 @@ import math
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
-
-from risouav_bridge import sim_vehicle as sv
+import pytest
+from risouav_bridge.sim import airframe as sv
+from risouav_bridge.sim.config import SimConfig, sim_limits
+from risouav_bridge.sim.main import build_parser, config_from_args, scenario_defaults
+from risouav_planner.energy import propulsion_power
+from risouav_planner.scenario import load_scenario
 
 
 @settings(max_examples=30, deadline=None)
 @given(st.floats(-50, 50), st.floats(-50, 50), st.floats(3, 30), st.floats(-3, 3))
 def test_limits_of_eq1_and_eq14_hold_along_any_flight(x, y, z, yaw):
-    lim = sv.Limits(v_max=5.0, u_max=2.0, w_max=1.0, v_dot_max=2.0, u_dot_max=1.0,
-                    w_dot_max=2.0)
+    lim = sim_limits(v_max=5.0, u_max=2.0, w_max=1.0, v_dot_max=2.0, u_dot_max=1.0,
+                     w_dot_max=2.0)
     dyn = sv.Dynamics(lim, [0.0, 0.0, 0.0])
     ctrl = sv.PositionController()
     target = sv.Target([x, y, z], yaw=yaw)
@@ -30,7 +34,7 @@ def test_limits_of_eq1_and_eq14_hold_along_any_flight(x, y, z, yaw):
 
 
 def test_motion_is_along_the_heading():
-    dyn = sv.Dynamics(sv.Limits(), [0.0, 0.0, 5.0], yaw=0.3, ground_z=0.0)
+    dyn = sv.Dynamics(sim_limits(), [0.0, 0.0, 5.0], yaw=0.3, ground_z=0.0)
     for _ in range(100):
         dyn.step(0.01, 2.0, 0.0, 0.0)
     d = dyn.p[:2]
@@ -38,7 +42,7 @@ def test_motion_is_along_the_heading():
 
 
 def test_controller_reaches_a_point_and_yaw():
-    dyn = sv.Dynamics(sv.Limits(), [0.0, 0.0, 5.0], ground_z=0.0)
+    dyn = sv.Dynamics(sim_limits(), [0.0, 0.0, 5.0], ground_z=0.0)
     ctrl = sv.PositionController()
     target = sv.Target([10.0, -5.0, 8.0], yaw=1.0)
     for _ in range(3000):
@@ -49,7 +53,7 @@ def test_controller_reaches_a_point_and_yaw():
 
 def test_controller_lags_a_step_realistically():
     """A 10 m step is not reached in 1 s (accel limits), but within 10 s."""
-    dyn = sv.Dynamics(sv.Limits(), [0.0, 0.0, 5.0], ground_z=0.0)
+    dyn = sv.Dynamics(sim_limits(), [0.0, 0.0, 5.0], ground_z=0.0)
     ctrl = sv.PositionController()
     target = sv.Target([10.0, 0.0, 5.0])
     for k in range(1000):
@@ -60,7 +64,7 @@ def test_controller_lags_a_step_realistically():
 
 
 def test_wind_is_rejected_by_the_integrator():
-    dyn = sv.Dynamics(sv.Limits(), [0.0, 0.0, 5.0], ground_z=0.0)
+    dyn = sv.Dynamics(sim_limits(), [0.0, 0.0, 5.0], ground_z=0.0)
     ctrl = sv.PositionController()
     target = sv.Target([0.0, 0.0, 5.0])
     wind = np.array([1.0, 0.5, 0.0])
@@ -70,7 +74,6 @@ def test_wind_is_rejected_by_the_integrator():
 
 
 def test_battery_drains_with_the_propulsion_power_model():
-    from risouav_planner.energy import propulsion_power
     bat = sv.Battery(10.0, propulsion_power)
     bat.step(60.0, 0.0, 0.0, armed=True, in_air=True)
     assert math.isclose(bat.consumed_j, 60.0 * float(propulsion_power(0.0, 0.0)))
@@ -83,3 +86,24 @@ def test_noise_is_seeded():
     a = sv.GaussMarkov(np.random.default_rng(4), 1.0, 2.0)
     b = sv.GaussMarkov(np.random.default_rng(4), 1.0, 2.0)
     assert np.array_equal([a.step(0.01) for _ in range(5)], [b.step(0.01) for _ in range(5)])
+
+
+def test_settings_the_sim_cannot_run_with_are_refused():
+    with pytest.raises(ValueError, match='v_dot_max'):
+        sim_limits(v_dot_max=0.0)
+    with pytest.raises(ValueError, match='failsafe'):
+        SimConfig(failsafe='crash')
+    with pytest.raises(ValueError, match='100 Hz'):
+        SimConfig(rate=50.0)
+
+
+def test_scenario_gives_its_limits_and_start_and_options_still_win(maps_dir):
+    path = str(maps_dir / 'dense_urban')
+    parser = build_parser()
+    parser.set_defaults(**scenario_defaults(path))
+    cfg = config_from_args(parser.parse_args(['--v-max', '4.5']))
+    lim = load_scenario(path).limits
+    assert cfg.limits.v_max == 4.5
+    assert (cfg.limits.u_max, cfg.limits.w_max, cfg.limits.w_dot_max) == \
+        (lim.u_max, lim.w_max, lim.w_dot_max)
+    assert cfg.start[2] == 0.0 and cfg.start[:2] == tuple(load_scenario(path).uav_start[:2])

@@ -12,8 +12,8 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_bridge_helpers import procs, sim_counters  # noqa: E402, F401, I100
 
-from risouav_bridge import px4  # noqa: E402
-from risouav_bridge.mavlink_link import MavlinkLink  # noqa: E402
+from risouav_bridge.mavlink import px4  # noqa: E402
+from risouav_bridge.mavlink.link import MavlinkLink  # noqa: E402
 
 
 class Client:

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from risouav_bridge.udp_fault_proxy import FaultProxy
+from risouav_bridge.run.fault_proxy import FaultProxy
 
 
 @pytest.fixture

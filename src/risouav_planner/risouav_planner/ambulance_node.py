@@ -8,18 +8,14 @@ from std_srvs.srv import Trigger
 
 from risouav_planner.ambulance import AmbulanceDrive
 from risouav_planner.ros import Diagnostics, LATCHED_QOS, point, run_node
+from risouav_planner.route import load_route_file
+from risouav_planner.scenario import load_scenario
 
 
 def _route_from_params(scenario_dir, route_file):
     if scenario_dir:
-        from risouav_planner.scenario import load_scenario
         return load_scenario(scenario_dir).route
-    import yaml
-    from risouav_planner.route import make_route
-    with open(route_file) as f:
-        data = yaml.safe_load(f) or {}
-    return make_route(data.get('route_points'), data.get('segment_times'),
-                      data.get('route_id', route_file), where=route_file)
+    return load_route_file(route_file)
 
 
 class Ambulance(Node):

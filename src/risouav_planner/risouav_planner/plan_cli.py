@@ -15,7 +15,9 @@ import sys
 
 import numpy as np
 
+from risouav_planner import channel, figures, stage1, stage2
 from risouav_planner.errors import RisouavError
+from risouav_planner.scenario import load_scenario
 
 
 def _f(x):
@@ -48,7 +50,6 @@ def plan_document(scenario, tube, traj, seed):
         'attempts': tube.attempts,
         'runtime_s': float(tube.runtime_s),
     }
-    from risouav_planner import channel
     rt = traj.runtime_per_slot_s * 1e3
     ind = float(np.sum(traj.independent_cost))
     con = float(np.sum(traj.cost))
@@ -81,7 +82,8 @@ def plan_document(scenario, tube, traj, seed):
 
 def main(argv=None):
     """Run `risouav plan`; return the exit code (0 ok, 2 bad scenario or infeasible plan)."""
-    parser = argparse.ArgumentParser(prog='risouav plan', description=__doc__.split('\n')[1])
+    parser = argparse.ArgumentParser(prog='risouav plan', description=__doc__.split('\n')[1],
+                                     allow_abbrev=False)
     parser.add_argument('scenario', help='scenario directory (with scenario.yaml) or yaml file')
     parser.add_argument('--seed', type=int, default=None, help='override planner.seed')
     parser.add_argument('--out', default='plan_out', help='output directory')
@@ -91,8 +93,6 @@ def main(argv=None):
                         help='Stage 1 retries with more samples / a smaller radius')
     parser.add_argument('--quiet', action='store_true', help='no progress lines')
     ns = parser.parse_args(argv)
-    from risouav_planner.scenario import load_scenario
-    from risouav_planner import figures, stage1, stage2
     say = (lambda m: None) if ns.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     try:
         scenario = load_scenario(ns.scenario)

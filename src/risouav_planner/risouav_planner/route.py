@@ -37,7 +37,7 @@ class MapRoute:
 
 
 def _all_numbers(value):
-    """True for a (nested) list/array of real numbers (bool, str, None and dict are not)."""
+    """Tell whether value is a (nested) list/array of real numbers (not bool, str, None)."""
     if isinstance(value, np.ndarray):
         return value.dtype.kind in 'iuf'
     if isinstance(value, (list, tuple)):
@@ -79,7 +79,7 @@ def make_route(route_points, segment_times, route_id='', where='route'):
 
 
 def read_text_file(path, what):
-    """The text of a UTF-8 file; RisouavError (naming the file and what it is) otherwise."""
+    """Return the text of a UTF-8 file; RisouavError (naming the file) otherwise."""
     path = pathlib.Path(path)
     try:
         data = path.read_bytes()
@@ -93,7 +93,7 @@ def read_text_file(path, what):
 
 
 def read_yaml_file(path, what):
-    """The YAML document of a UTF-8 file; RisouavError on unreadable, non-UTF-8 or bad YAML."""
+    """Return the YAML document of a UTF-8 file; RisouavError if unreadable or invalid."""
     text = read_text_file(path, what)
     try:
         return yaml.safe_load(text)
@@ -104,7 +104,7 @@ def read_yaml_file(path, what):
 
 def load_route_file(path):
     """
-    A route file (route_id, route_points [[x, y], ...], segment_times [T1, ...]) as a MapRoute.
+    Load a route file (route_id, route_points [[x, y], ...], segment_times [T1, ...]).
 
     The route listener's and the ambulance's file input; RisouavError naming the file and the
     key on any problem.

@@ -3,11 +3,11 @@
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from risouav_msgs.msg import MapRoute as MapRouteMsg
-import yaml
 
 from risouav_planner.errors import RisouavError
-from risouav_planner.route import check_route_on_map, make_route
+from risouav_planner.route import check_route_on_map, load_route_file, make_route
 from risouav_planner.ros import Diagnostics, from_point, LATCHED_QOS, point, run_node
+from risouav_planner.scenario import load_scenario
 
 
 class RouteListener(Node):
@@ -23,7 +23,6 @@ class RouteListener(Node):
             read_only=True))
         self._scenario = None
         if self.get_parameter('scenario').value:
-            from risouav_planner.scenario import load_scenario
             self._scenario = load_scenario(self.get_parameter('scenario').value)
         self._pub = self.create_publisher(MapRouteMsg, 'route', LATCHED_QOS)
         self._diag = Diagnostics(self)
@@ -38,11 +37,8 @@ class RouteListener(Node):
 
     def _load_file(self, path):
         try:
-            with open(path) as f:
-                data = yaml.safe_load(f) or {}
-            route = make_route(data.get('route_points'), data.get('segment_times'),
-                               data.get('route_id', path), where=path)
-        except (OSError, yaml.YAMLError, RisouavError, AttributeError) as exc:
+            route = load_route_file(path)
+        except RisouavError as exc:
             self._reject(str(exc))
             return
         self._accept(route)

@@ -14,6 +14,7 @@ from risouav_planner.errors import RisouavError
 from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, nav_path,
                                  route_from_msg, run_node, scenario_parameters, tube_markers,
                                  tube_to_msg)
+from risouav_planner.stage1 import plan_tube
 
 
 class TubePlanner(Node):
@@ -66,7 +67,6 @@ class TubePlanner(Node):
         return None
 
     def _plan(self, msg):
-        from risouav_planner.stage1 import plan_tube
         try:
             route = route_from_msg(msg)
         except RisouavError as exc:

@@ -1,14 +1,13 @@
 """`risouav plan`: outputs, keys, reproducibility, and a bad scenario's exit code."""
 
 import json
-import pathlib
+import subprocess
 
 import numpy as np
 import pytest
 
 from risouav_planner import plan_cli
 
-MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
 TIMING = ('runtime_s', 'runtime_per_slot_ms', 'prepare_s')
 
 
@@ -21,9 +20,9 @@ def _strip(doc):
 
 
 @pytest.fixture(scope='module')
-def run(tmp_path_factory):
+def run(maps_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp('plan')
-    rc = plan_cli.main([str(MAPS / 'dense_urban'), '--out', str(out), '--quiet'])
+    rc = plan_cli.main([str(maps_dir / 'dense_urban'), '--out', str(out), '--quiet'])
     return rc, out
 
 
@@ -58,25 +57,25 @@ def test_plan_json_keys(run):
     assert np.isclose(slot['rate'], np.log2(1 + 10 ** (slot['snr_db'] / 10)))
 
 
-def test_same_seed_same_plan(run, tmp_path):
+def test_same_seed_same_plan(maps_dir, run, tmp_path):
     _, out = run
-    rc = plan_cli.main([str(MAPS / 'dense_urban'), '--out', str(tmp_path), '--quiet'])
+    rc = plan_cli.main([str(maps_dir / 'dense_urban'), '--out', str(tmp_path), '--quiet'])
     assert rc == 0
     a = json.loads((out / 'plan.json').read_text())
     b = json.loads((tmp_path / 'plan.json').read_text())
     assert _strip(a) == _strip(b)
-    rc = plan_cli.main([str(MAPS / 'dense_urban'), '--out', str(tmp_path), '--quiet',
+    rc = plan_cli.main([str(maps_dir / 'dense_urban'), '--out', str(tmp_path), '--quiet',
                         '--seed', '8'])
     c = json.loads((tmp_path / 'plan.json').read_text())
     assert c['seed'] == 8 and _strip(c)['stage1'] != _strip(a)['stage1']
 
 
-def test_bad_scenario_exit_2_no_traceback(tmp_path, capsys):
+def test_bad_scenario_exit_2_no_traceback(maps_dir, tmp_path, capsys):
     bad = tmp_path / 'scenario.yaml'
-    bad.write_text((MAPS / 'dense_urban' / 'scenario.yaml').read_text()
+    bad.write_text((maps_dir / 'dense_urban' / 'scenario.yaml').read_text()
                    .replace('v_max: 12.0', 'v_max: -1').replace(
                        'buildings: buildings.geojson',
-                       f'buildings: {MAPS / "dense_urban" / "buildings.geojson"}'))
+                       f'buildings: {maps_dir / "dense_urban" / "buildings.geojson"}'))
     rc = plan_cli.main([str(tmp_path), '--out', str(tmp_path / 'o'), '--quiet'])
     err = capsys.readouterr().err
     assert rc == 2
@@ -86,5 +85,7 @@ def test_bad_scenario_exit_2_no_traceback(tmp_path, capsys):
 
 
 def test_registered_in_risouav_cli():
-    from risouav_bridge.cli import COMMANDS
-    assert COMMANDS['plan'] == ('risouav_planner.plan_cli', 'main')
+    # through the installed `risouav` command, whatever module of risouav_bridge dispatches it
+    run = subprocess.run(['risouav', 'plan', '-h'], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith('usage: risouav plan') and '--samples-per-slot' in run.stdout

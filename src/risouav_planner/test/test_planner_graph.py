@@ -1,6 +1,6 @@
 """The planning nodes as processes: route in, tube out, setpoints follow the ambulance."""
 
-import os
+import pathlib
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
@@ -12,14 +12,13 @@ from std_srvs.srv import Trigger
 
 from launch_testing_risouav import assert_exit_codes, wait_until
 
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..', '..'))
-SCENARIO = os.path.join(ROOT, 'maps', 'dense_urban')
-LAUNCH = os.path.join(ROOT, 'src', 'risouav_planner', 'launch', 'planner.launch.yaml')
+LAUNCH = pathlib.Path(__file__).resolve().parents[1] / 'launch' / 'planner.launch.yaml'
 
 
-def test_route_to_tube_to_setpoints_and_bad_routes_are_survived(launch, test_node):
-    sc = load_scenario(SCENARIO)
-    graph = launch(LAUNCH, scenario=SCENARIO)
+def test_route_to_tube_to_setpoints_and_bad_routes_are_survived(maps_dir, launch, test_node):
+    scenario = str(maps_dir / 'dense_urban')
+    sc = load_scenario(scenario)
+    graph = launch(str(LAUNCH), scenario=scenario)
     for name in ('ambulance', 'route_listener', 'tube_planner', 'receding_horizon'):
         graph.assert_wait_for('ready', name, timeout=60)
     tube = test_node.wait_for_message(TubePath, 'tube_path', timeout=60, qos=LATCHED_QOS)

@@ -1,13 +1,16 @@
 """The online loop's inputs: the vehicle state read at a lag, and replay-determinism."""
 
-import pathlib
+
+import threading
+import time
 
 import numpy as np
 import pytest
 
+from risouav_planner import stage1
 from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
-
-MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
+from risouav_planner.ros import LatestJobWorker
+from risouav_planner.scenario import load_scenario
 
 
 def test_vehicle_history_reads_the_state_a_lag_old_moved_on_along_its_velocity():
@@ -69,10 +72,8 @@ def test_progress_rate_from_report_stamps():
 
 
 @pytest.fixture(scope='module')
-def tube():
-    from risouav_planner import stage1
-    from risouav_planner.scenario import load_scenario
-    scenario = load_scenario(MAPS / 'dense_urban')
+def tube(maps_dir):
+    scenario = load_scenario(maps_dir / 'dense_urban')
     return scenario, stage1.plan_tube(scenario, rng=np.random.default_rng(0), retries=2)
 
 
@@ -125,9 +126,6 @@ def test_same_reports_and_seed_give_the_same_setpoints(tube):
 
 
 def test_latest_job_worker_runs_the_newest_waiting_job_only():
-    import threading
-    import time
-    from risouav_planner.ros import LatestJobWorker
     started, release, done = threading.Event(), threading.Event(), []
 
     def work(job):

@@ -2,7 +2,6 @@
 
 import json
 import math
-import pathlib
 import shutil
 
 import numpy as np
@@ -12,11 +11,9 @@ import yaml
 from risouav_planner.errors import RisouavError
 from risouav_planner.scenario import load_scenario
 
-MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
 
-
-def test_dense_urban_loads_with_paper_settings():
-    s = load_scenario(MAPS / 'dense_urban')
+def test_dense_urban_loads_with_paper_settings(maps_dir):
+    s = load_scenario(maps_dir / 'dense_urban')
     assert s.name == 'dense_urban'
     assert len(s.base_stations) == 1
     assert len(s.route.route_points) == 9
@@ -33,8 +30,8 @@ def test_dense_urban_loads_with_paper_settings():
     assert s.mt_position(0.0).shape == (3,)
 
 
-def test_second_scenario_has_two_base_stations_and_a_mesh():
-    s = load_scenario(MAPS / 'twin_towers' / 'scenario.yaml')
+def test_second_scenario_has_two_base_stations_and_a_mesh(maps_dir):
+    s = load_scenario(maps_dir / 'twin_towers' / 'scenario.yaml')
     assert len(s.base_stations) == 2
     # the STL tower is in the world: its centre is inside
     assert s.world.inside(np.array([[225.0, 30.0, 30.0]]))[0]
@@ -85,17 +82,17 @@ def _dense_urban_feasible_chains(scenario, rng, draws=3000):
 
 
 @pytest.mark.parametrize('name', ['dense_urban', 'twin_towers'])
-def test_shipped_scenarios_are_stage1_feasible(name):
-    s = load_scenario(MAPS / name)
+def test_shipped_scenarios_are_stage1_feasible(maps_dir, name):
+    s = load_scenario(maps_dir / name)
     rng = np.random.default_rng(s.planner.seed)
     assert _dense_urban_feasible_chains(s, rng) > 0
 
 
 @pytest.fixture
-def scen(tmp_path):
+def scen(maps_dir, tmp_path):
     """Copy dense_urban; return a writer that applies a modification to a fresh copy."""
     d = tmp_path / 'du'
-    shutil.copytree(MAPS / 'dense_urban', d)
+    shutil.copytree(maps_dir / 'dense_urban', d)
     original = (d / 'scenario.yaml').read_text()
 
     def write(mod):

@@ -1,6 +1,7 @@
 """
-Fuzz of the scenario loader and of route files: every mutated file ends in a scenario (then a
-Stage 1 plan or a RisouavError) or a RisouavError, never another exception.
+Fuzz of the scenario loader and of route files: a RisouavError, never another exception.
+
+Every mutated file ends in a scenario (then a Stage 1 plan or a RisouavError) or a RisouavError.
 
 The mutations are drawn from one seeded generator (the same 600 cases on every run): dropped
 sections and keys, wrong types, NaN/inf, huge and negative numbers, truncated files, non-UTF-8
@@ -9,7 +10,6 @@ bytes and broken GeoJSON.
 
 import copy
 import json
-import pathlib
 import shutil
 
 import numpy as np
@@ -19,16 +19,10 @@ import yaml
 from risouav_planner.errors import RisouavError
 from risouav_planner.route import load_route_file
 from risouav_planner.scenario import load_scenario
+from risouav_planner.stage1 import plan_tube
+from risouav_planner.testing import repo_root
 
-
-def _maps_dir():
-    for d in pathlib.Path(__file__).resolve().parents:
-        if (d / 'maps' / 'dense_urban' / 'scenario.yaml').is_file():
-            return d / 'maps'
-    raise RuntimeError('maps/ not found above ' + __file__)
-
-
-BASE = _maps_dir() / 'dense_urban'
+BASE = repo_root() / 'maps' / 'dense_urban'
 BAD_VALUES = [None, 'text', True, [], {}, [1, 2], float('nan'), float('inf'), -float('inf'),
               -1, 0, 1e300, -1e300, 10 ** 15, 0.5, '', [[0, 0]], {'a': 1}]
 
@@ -98,7 +92,6 @@ def _check_case(tmp, plan_if_loaded):
         assert str(exc) and '\n' not in str(exc).strip(), repr(str(exc))
         return 'refused'
     if plan_if_loaded:
-        from risouav_planner.stage1 import plan_tube
         try:
             plan_tube(scenario, rng=np.random.default_rng(0))
         except RisouavError:

@@ -1,11 +1,16 @@
 """Stage 1 (Table I): exact DP against the paper's enumeration, counting, and the tube planner."""
 
+from dataclasses import replace
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from risouav_planner import stage1
+from risouav_planner import channel, energy, stage1
+from risouav_planner.errors import RisouavError
+from risouav_planner.feasibility import REASONS
+from risouav_planner.scenario import load_scenario
 
 
 def _wrap(a):
@@ -150,7 +155,6 @@ def test_dead_step_reports_speed_and_acceleration():
 @pytest.mark.parametrize('seed', range(20))
 def test_dp_equals_brute_force_with_the_energy_module(seed):
     """The DP's vectorised kernel agrees with risouav_planner.energy's (13)-(15)."""
-    from types import SimpleNamespace
     rng = np.random.default_rng(5000 + seed)
     lim = SimpleNamespace(v_max=rng.uniform(8, 20), u_max=rng.uniform(4, 12),
                           w_max=rng.uniform(0.3, 1.5), v_dot_max=rng.uniform(0.5, 4),
@@ -169,20 +173,16 @@ def test_dp_equals_brute_force_with_the_energy_module(seed):
 
 # ------------------------------------------------------------------ the planner on dense_urban
 
-MAPS = __import__('pathlib').Path(__file__).resolve().parents[3] / 'maps'
-
 
 @pytest.fixture(scope='module')
-def dense():
-    from risouav_planner.scenario import load_scenario
-    scenario = load_scenario(MAPS / 'dense_urban')
+def dense(maps_dir):
+    scenario = load_scenario(maps_dir / 'dense_urban')
     tube = stage1.plan_tube(scenario, rng=np.random.default_rng(scenario.planner.seed),
                             retries=2)
     return scenario, tube
 
 
 def test_dense_urban_tube_is_valid_by_independent_checks(dense):
-    from risouav_planner import channel, energy
     scenario, tube = dense
     w, lim = scenario.world, scenario.limits
     k_seg = len(scenario.route.segment_times)
@@ -227,7 +227,7 @@ def test_candidates_record_why_they_were_rejected(dense):
     scenario, tube = dense
     for c in tube.candidates:
         assert len(c.accepted) == tube.attempts[-1]['samples_per_point']
-        assert set(c.reasons) <= set(stage1.REASONS)
+        assert set(c.reasons) <= set(REASONS)
         rej = [i for i, r in enumerate(c.reasons) if r == 'no_los_ru_mt']
         mt = scenario.route_points_3d[c.k]
         if rej:
@@ -255,8 +255,6 @@ def test_same_seed_same_tube(dense):
 
 
 def test_infeasible_speed_names_the_segment(dense):
-    from dataclasses import replace
-    from risouav_planner.errors import RisouavError
     scenario, _ = dense
     slow = replace(scenario, limits=replace(scenario.limits, v_max=1.0))
     with pytest.raises(RisouavError, match=r'segment 1 .*speed limits') as exc:
@@ -265,8 +263,6 @@ def test_infeasible_speed_names_the_segment(dense):
 
 
 def test_infeasible_snr_names_the_route_point(dense):
-    from dataclasses import replace
-    from risouav_planner.errors import RisouavError
     scenario, _ = dense
     deaf = replace(scenario, channel=replace(scenario.channel, snr_min_db=400.0),
                    planner=replace(scenario.planner, max_draws=50))
@@ -274,12 +270,9 @@ def test_infeasible_snr_names_the_route_point(dense):
         stage1.plan_tube(deaf)
 
 
-def test_retry_with_more_samples_recovers():
+def test_retry_with_more_samples_recovers(maps_dir):
     """Tight acceleration limits fail with Q = 2 and succeed once the retry grows Q."""
-    from dataclasses import replace
-    from risouav_planner.errors import RisouavError
-    from risouav_planner.scenario import load_scenario
-    scenario = load_scenario(MAPS / 'dense_urban')
+    scenario = load_scenario(maps_dir / 'dense_urban')
     tight = replace(scenario, planner=replace(scenario.planner, samples_per_point=2))
     found = None
     for seed in range(6):

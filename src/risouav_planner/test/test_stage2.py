@@ -1,11 +1,13 @@
 """Stage 2 (Table II): the reachability-constrained horizon DP, and the receding horizon."""
 
+from dataclasses import replace
 import math
 
 import numpy as np
 import pytest
 
-from risouav_planner import stage2
+from risouav_planner import channel, stage1, stage2
+from risouav_planner.scenario import BaseStation, load_scenario
 
 
 def _random_horizon(rng, h, b):
@@ -72,13 +74,9 @@ def test_headings_follow_motion():
 
 # ------------------------------------------------------------------ on dense_urban
 
-MAPS = __import__('pathlib').Path(__file__).resolve().parents[3] / 'maps'
 
-
-def _fly(samples_per_slot):
-    from risouav_planner import stage1
-    from risouav_planner.scenario import load_scenario
-    scenario = load_scenario(MAPS / 'dense_urban')
+def _fly(maps_dir, samples_per_slot):
+    scenario = load_scenario(maps_dir / 'dense_urban')
     rng = np.random.default_rng(scenario.planner.seed)
     tube = stage1.plan_tube(scenario, rng=rng, retries=2)
     traj = stage2.run_stage2(scenario, tube, rng, samples_per_slot=samples_per_slot)
@@ -86,18 +84,17 @@ def _fly(samples_per_slot):
 
 
 @pytest.fixture(scope='module')
-def flown():
-    return _fly(200)
+def flown(maps_dir):
+    return _fly(maps_dir, 200)
 
 
 @pytest.fixture(scope='module', params=[None, 200], ids=['B_scenario', 'B_200'])
-def flown_b(request):
-    return _fly(request.param)
+def flown_b(maps_dir, request):
+    return _fly(maps_dir, request.param)
 
 
 def test_dense_urban_trajectory_by_independent_checks(flown_b):
     """LoS, SNR, schedule and the speed limits re-verified on the output positions."""
-    from risouav_planner import channel
     scenario, tube, traj = flown_b
     w, lim = scenario.world, scenario.limits
     e = scenario.planner.slots_per_segment
@@ -168,11 +165,8 @@ def test_off_tube_start_is_flagged_not_hidden(flown):
     assert not hz.reached[0]
 
 
-def test_two_base_stations_hand_over_to_the_best():
-    from dataclasses import replace
-    from risouav_planner import channel, stage1
-    from risouav_planner.scenario import BaseStation, load_scenario
-    scenario = load_scenario(MAPS / 'dense_urban')
+def test_two_base_stations_hand_over_to_the_best(maps_dir):
+    scenario = load_scenario(maps_dir / 'dense_urban')
     far = BaseStation('bs1', np.array([300.0, 175.0, 80.0]), 30.0)
     assert not scenario.world.inside(far.position[None])[0]
     # the paper's exact-point LoS (los_margin 0): with the shipped 3 m margin this seed's tube

@@ -1,18 +1,16 @@
 """LoS world: exact closed-set segment tests against an analytic (rational) box reference."""
 
 from fractions import Fraction
-import pathlib
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import example, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 import shapely
 import trimesh
 
 from risouav_planner.errors import RisouavError
+from risouav_planner.scenario import load_scenario
 from risouav_planner.world import _prism_mesh, World
-
-MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
 
 
 def seg_meets_box(a, b, lo, hi):
@@ -33,6 +31,39 @@ def seg_meets_box(a, b, lo, hi):
     return True
 
 
+def seg_meets_prism(a, b, ring, z0, z1, grow=0):
+    """
+    Exact reference: does the closed segment a-b meet the closed convex prism? (rationals).
+
+    ring: the footprint's corners counter-clockwise, taken exactly as the floats they are;
+    grow moves every face out (grow > 0) or in (grow < 0) by at least |grow|. Cyrus-Beck
+    clipping against the faces' closed half-spaces n . x <= c.
+    """
+    pa, pb = [Fraction(x) for x in a], [Fraction(x) for x in b]
+    corners = [(Fraction(x), Fraction(y)) for x, y in ring]
+    faces = [((Fraction(0), Fraction(0), Fraction(-1)), -Fraction(z0)),
+             ((Fraction(0), Fraction(0), Fraction(1)), Fraction(z1))]
+    for (px, py), (qx, qy) in zip(corners, corners[1:] + corners[:1]):
+        n = (qy - py, px - qx, Fraction(0))        # outward for a counter-clockwise ring
+        faces.append((n, n[0] * px + n[1] * py))
+    t0, t1 = Fraction(0), Fraction(1)
+    for n, c in faces:
+        c += Fraction(grow) * (abs(n[0]) + abs(n[1]) + abs(n[2]))   # >= |grow| |n|
+        num = c - sum(nk * ak for nk, ak in zip(n, pa))
+        den = sum(nk * (bk - ak) for nk, ak, bk in zip(n, pa, pb))
+        if den == 0:
+            if num < 0:
+                return False
+        elif den > 0:
+            t1 = min(t1, num / den)
+        else:
+            t0 = max(t0, num / den)
+        if t0 > t1:
+            return False
+    return True
+
+
+GRAZING = 1e-9      # m, the band around a rotated footprint where rounding may decide
 coord = st.integers(-12, 12)
 point = st.tuples(coord, coord, st.integers(0, 12))
 
@@ -82,37 +113,31 @@ def test_non_convex_footprint_and_mesh_match_reference(segs):
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(0, 2 * np.pi), st.lists(st.tuples(point, point), min_size=1, max_size=30))
+@example(0.0, [((9, 12, 0), (-9, -3, 0))])      # through the corner (-3, 2, 0): blocked
 def test_rotated_box_footprint_matches_rotated_reference(angle, segs):
-    # rotate segments into the box frame instead: the box is axis-aligned there
+    # the reference clips against the very float corners the world is built from, exactly;
+    # a rotated footprint's face planes are rounded in the world, so a segment within
+    # GRAZING of the closed solid (touching, or just missing it) may go either way there,
+    # while integer corners (angle 0) leave the world exact and every case is decided
     c, s = np.cos(angle), np.sin(angle)
-    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    corners = np.array([[-3, -2], [3, -2], [3, 2], [-3, 2]], float) @ rot[:2, :2].T
+    corners = np.array([[-3, -2], [3, -2], [3, 2], [-3, 2]], float) @ np.array([[c, s], [-s, c]])
     w = World.from_polygons([corners], [6.0])
     a = np.array([x[0] for x in segs], float)
     b = np.array([x[1] for x in segs], float)
     got = w.segments_clear(a, b)
-    ar, br = a @ rot, b @ rot        # world -> box frame
-    for i in range(len(a)):
-        # skip near-grazing cases where rotation rounding decides
-        d = _seg_box_distance(ar[i], br[i], np.array([-3, -2, 0.0]), np.array([3, 2, 6.0]))
-        if d > 1e-7:
-            assert got[i], (a[i], b[i])
-        elif d == 0.0 and _seg_box_depth(ar[i], br[i]) > 1e-7:
-            assert not got[i], (a[i], b[i])
+    exact = bool(np.all(corners == np.round(corners)))
+    ring = corners.tolist()
+    for i, (p, q) in enumerate(segs):
+        meets = seg_meets_prism(p, q, ring, 0, 6)
+        if exact or meets == seg_meets_prism(p, q, ring, 0, 6, GRAZING) \
+                == seg_meets_prism(p, q, ring, 0, 6, -GRAZING):
+            assert got[i] == (not meets), (angle, p, q)
 
 
 def _seg_box_distance(a, b, lo, hi, n=2001):
     t = np.linspace(0, 1, n)[:, None]
     p = a + t * (b - a)
     return float(np.linalg.norm(p - np.clip(p, lo, hi), axis=1).min())
-
-
-def _seg_box_depth(a, b, n=2001):
-    t = np.linspace(0, 1, n)[:, None]
-    p = a + t * (b - a)
-    depth = np.minimum.reduce([p[:, 0] + 3, 3 - p[:, 0], p[:, 1] + 2, 2 - p[:, 1], p[:, 2],
-                               6 - p[:, 2]])
-    return float(depth.max())
 
 
 def test_grazing_cases_touching_counts_as_blocked():
@@ -184,9 +209,8 @@ def test_sweep_is_a_capsule_not_a_line():
     assert not w.sweeps_clear(np.array([[2.0, 2, 2]]), np.array([[3.0, 3, 3]]), 0.5)[0]
 
 
-def test_dense_urban_world_bounds_and_queries():
-    from risouav_planner.scenario import load_scenario
-    s = load_scenario(MAPS / 'dense_urban')
+def test_dense_urban_world_bounds_and_queries(maps_dir):
+    s = load_scenario(maps_dir / 'dense_urban')
     lo, hi = s.world.bounds
     assert lo[0] == -140 and hi[1] == 210 and 80 <= hi[2] <= 90
     assert s.world.contains_xy(np.array([[0.0, 0.0], [400.0, 0.0]])).tolist() == [True, False]

@@ -10,6 +10,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from risouav_planner.route import make_route
+from risouav_planner.tube import TubePlan
 
 
 def point(xyz):
@@ -117,7 +118,6 @@ def tube_plan_from_msg(msg, route):
     The candidates and the chain indices stay on the planner's side; Stage 2 uses the spheres
     (centres, radius, headings, serving stations), the inputs and the route's schedule.
     """
-    from risouav_planner.stage1 import TubePlan
     t = tube_from_msg(msg)
     snr = np.array([10 ** (s.snr_db / 10) for s in msg.spheres])
     return TubePlan(

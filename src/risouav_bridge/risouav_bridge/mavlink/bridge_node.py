@@ -1,0 +1,367 @@
+"""
+mavlink_bridge: the link between the ROS graph and a PX4-style autopilot over MAVLink.
+
+A thin node around pure cores: `link` (the MAVLink 2 endpoint that counts and drops
+garbage), `px4` (mode words, masks, ENU <-> NED), `telemetry` (what the received messages say
+of the vehicle) and `offboard` (the offboard sequence and setpoint guard). ENU in ROS, NED
+only in the MAVLink messages built here.
+"""
+
+import math
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from risouav_msgs.msg import MavlinkPacket, MissionStatus, Setpoint, VehicleState
+from risouav_planner.ros import Diagnostics, LATCHED_QOS, run_node
+from risouav_planner.scenario import load_scenario
+from std_srvs.srv import Trigger
+
+from risouav_bridge.mavlink import offboard, px4, telemetry
+from risouav_bridge.mavlink.link import load_signing_key, MavlinkLink
+from risouav_bridge.mavlink.telemetry import TelemetryObserver
+
+PARAMETERS = [
+    # name, default, description, read_only, float range
+    ('connection', 'udpin:0.0.0.0:14540', 'pymavlink connection URL (udpin/udpout/serial)',
+     True, None),
+    ('target_system', 1, 'MAVLink system id of the autopilot', True, None),
+    ('target_component', 1, 'MAVLink component id of the autopilot', True, None),
+    ('source_system', 1, 'MAVLink system id of this bridge', True, None),
+    ('source_component', 191, 'MAVLink component id of this bridge (onboard computer)', True,
+     None),
+    ('setpoint_rate', 20.0, 'Hz at which setpoints are streamed to the autopilot', True,
+     (1.0, 50.0)),
+    ('link_timeout', 3.0, 's without HEARTBEAT before the link counts as lost (and no other '
+     'message for 1 s: a lossy link that drops a few HEARTBEATs is not lost)', False,
+     (0.5, 60.0)),
+    ('setpoint_timeout', 1.0, 's without a planner setpoint before holding position', False,
+     (0.1, 60.0)),
+    ('takeoff_altitude', 10.0, 'ENU z (m) to take off to when no setpoint has arrived yet',
+     False, (0.5, 500.0)),
+    ('takeoff_tolerance', 0.5, 'm from the takeoff altitude that counts as reached', False,
+     (0.05, 5.0)),
+    ('geofence_min_xy', [-1000.0, -1000.0], 'geofence box lower corner [x, y], ENU m', True,
+     None),
+    ('geofence_max_xy', [1000.0, 1000.0], 'geofence box upper corner [x, y], ENU m', True,
+     None),
+    ('altitude_min', 2.0, 'altitude band lower limit (ENU z, m)', True, None),
+    ('altitude_max', 120.0, 'altitude band upper limit (ENU z, m)', True, None),
+    ('auto_start', False, 'run the start sequence as soon as the vehicle is seen', True, None),
+    ('command_timeout', 0.5, 's to wait for a COMMAND_ACK before resending', True, (0.05, 10.0)),
+    ('command_attempts', 5, 'attempts per command (exponential backoff)', True, None),
+    ('signing_key_file', '', 'MAVLink 2 signing key file (32 bytes or 64 hex chars); '
+     'empty = signing off', True, None),
+    ('publish_raw', True, 'publish every MAVLink packet on mavlink/raw', True, None),
+    ('scenario', '', 'scenario directory: when set, the geofence box is the map bounds and the '
+     'altitude band tops out at Z_max', True, None),
+]
+STREAM_WITHOUT_POSITION = 0.5  # s: no setpoint goes out when no position came for longer
+# The offboard step a MissionStatus reports, as the message's state constant.
+STATE_OF_STEP = {
+    offboard.IDLE: MissionStatus.IDLE, offboard.WAIT_VEHICLE: MissionStatus.READY,
+    offboard.STREAMING: MissionStatus.READY, offboard.SET_OFFBOARD: MissionStatus.READY,
+    offboard.ARMING: MissionStatus.READY, offboard.TAKEOFF: MissionStatus.TAKEOFF,
+    offboard.FOLLOWING: MissionStatus.FOLLOWING, offboard.HOLDING: MissionStatus.HOLDING,
+    offboard.LANDING: MissionStatus.LANDING, offboard.LANDED: MissionStatus.LANDED,
+    offboard.FAILSAFE: MissionStatus.FAILSAFE, offboard.ERROR: MissionStatus.ERROR}
+
+
+class MavlinkBridge(Node):
+    """Bridges ROS setpoints and services to PX4 offboard control over MAVLink."""
+
+    def __init__(self):
+        super().__init__('mavlink_bridge')
+        for name, default, text, read_only, rng in PARAMETERS:
+            desc = ParameterDescriptor(description=text, read_only=read_only)
+            if rng is not None:
+                desc.floating_point_range = [FloatingPointRange(from_value=rng[0],
+                                                                to_value=rng[1])]
+            self.declare_parameter(name, default, desc)
+        p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
+        self._p = p
+        box_min = list(p['geofence_min_xy']) + [p['altitude_min']]
+        box_max = list(p['geofence_max_xy']) + [p['altitude_max']]
+        if p['scenario']:
+            sc = load_scenario(p['scenario'])
+            lo, hi = sc.world.bounds
+            box_min = [float(lo[0]), float(lo[1]), p['altitude_min']]
+            box_max = [float(hi[0]), float(hi[1]), float(sc.limits.z_max)]
+        if len(box_min) != 3 or len(box_max) != 3:
+            raise ValueError('geofence_min_xy and geofence_max_xy take two values [x, y]')
+        self._cfg = offboard.Config(
+            takeoff_altitude=p['takeoff_altitude'], takeoff_tolerance=p['takeoff_tolerance'],
+            ack_timeout=p['command_timeout'], max_attempts=p['command_attempts'],
+            setpoint_timeout=p['setpoint_timeout'], box_min=box_min, box_max=box_max)
+        self._seq = offboard.OffboardSequence(self._cfg)
+        self._telemetry = TelemetryObserver(p['target_system'], p['target_component'])
+        self._vehicle = self._telemetry.vehicle
+        self._lock = threading.RLock()
+        self._counters = {'link_losses': 0, 'handler_errors': 0, 'raw_not_published': 0}
+        self._t0 = time.monotonic()
+        self._started = False
+        self._last_status = None
+
+        self._raw_pub = self.create_publisher(MavlinkPacket, 'mavlink/raw', 100) \
+            if p['publish_raw'] else None
+        self._state_pub = self.create_publisher(VehicleState, 'vehicle_state', 10)
+        self._pose_pub = self.create_publisher(PoseStamped, 'vehicle_pose',
+                                               qos_profile_sensor_data)
+        self._status_pub = self.create_publisher(MissionStatus, 'mission_status', LATCHED_QOS)
+        self._diag = Diagnostics(self)
+        self.create_subscription(Setpoint, 'setpoint', self._on_setpoint, 10)
+        self.create_service(Trigger, '~/start_mission', self._srv(self._seq.start))
+        self.create_service(Trigger, '~/hold', self._srv(self._seq.hold))
+        self.create_service(Trigger, '~/land', self._srv(self._seq.land))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        key = load_signing_key(p['signing_key_file']) if p['signing_key_file'] else None
+        self._link = MavlinkLink(
+            p['connection'], p['source_system'], p['source_component'], signing_key=key,
+            peer_filter=lambda m: m.get_srcSystem() == p['target_system'],
+            on_packet=self._on_packet if self._raw_pub is not None else None)
+        self._running = True
+        self._rx = threading.Thread(target=self._receive_loop, daemon=True)
+        self._tx = threading.Thread(target=self._stream_loop, daemon=True)
+        self._rx.start()
+        self._tx.start()
+        self.create_timer(1.0, self._on_diagnostics)
+        self.get_logger().info(
+            f"MAVLink on {p['connection']} (port {self._link.local_port}), setpoints at "
+            f"{p['setpoint_rate']:.0f} Hz, signing {'on' if key else 'off'}")
+
+    # ---- parameters and services -----------------------------------------------------------
+
+    def _on_set_parameters(self, params):
+        for prm in params:
+            if prm.name in ('link_timeout', 'setpoint_timeout', 'takeoff_altitude',
+                            'takeoff_tolerance'):
+                if not (isinstance(prm.value, float) and math.isfinite(prm.value)
+                        and prm.value > 0):
+                    return SetParametersResult(successful=False, reason=f'{prm.name} must be > 0')
+        for prm in params:
+            if prm.name in ('setpoint_timeout', 'takeoff_altitude', 'takeoff_tolerance'):
+                setattr(self._cfg, prm.name, float(prm.value))
+            self._p[prm.name] = prm.value
+        return SetParametersResult(successful=True)
+
+    def _srv(self, method):
+        def handler(request, response):
+            with self._lock:
+                response.success, response.message = method(time.monotonic(), self._vehicle)
+            self.get_logger().info(f'{method.__name__}: {response.message}')
+            self._publish_status(force=True)
+            return response
+        return handler
+
+    # ---- MAVLink out -----------------------------------------------------------------------
+
+    def _on_packet(self, direction, msgid, data):
+        msg = MavlinkPacket(direction=MavlinkPacket.TX if direction == 'tx' else MavlinkPacket.RX,
+                            msgid=int(msgid), data=bytes(data))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        try:
+            self._raw_pub.publish(msg)
+        except Exception:  # context gone at shutdown: the packet is not recorded, no more
+            self._counters['raw_not_published'] += 1
+
+    def _send_target(self, target):
+        pos = px4.enu_to_ned(target.position)
+        has_vel = target.velocity is not None
+        vel = px4.enu_to_ned(target.velocity) if has_vel else (0.0, 0.0, 0.0)
+        has_yaw = target.yaw is not None
+        yaw = px4.yaw_enu_to_ned(target.yaw) if has_yaw else 0.0
+        mask = px4.position_target_mask(has_vel, has_yaw)
+        boot = int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+        self._link.send(self._link.mav.set_position_target_local_ned_encode(
+            boot, self._p['target_system'], self._p['target_component'],
+            px4.MAV_FRAME_LOCAL_NED, mask, float(pos[0]), float(pos[1]), float(pos[2]),
+            float(vel[0]), float(vel[1]), float(vel[2]), 0.0, 0.0, 0.0, yaw, 0.0))
+
+    def _send_command(self, command, params):
+        self._link.send(self._link.mav.command_long_encode(
+            self._p['target_system'], self._p['target_component'], command, 0, *params))
+        self.get_logger().info(f'sent command {command} params {params[:3]}')
+
+    def _stream_loop(self):
+        """Setpoint timer: absolute deadlines at setpoint_rate; also HEARTBEAT and sequence."""
+        period = 1.0 / self._p['setpoint_rate']
+        next_tick = time.monotonic()
+        next_heartbeat = next_tick
+        while self._running:
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                self._link.send(self._link.mav.heartbeat_encode(
+                    px4.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, px4.MAV_STATE_ACTIVE))
+                next_heartbeat += 1.0
+            try:
+                with self._lock:
+                    self._tick(now)
+            except Exception as exc:
+                if self._shutting_down():
+                    return
+                self._counters['handler_errors'] += 1
+                self.get_logger().error(f'stream tick failed: {exc}', throttle_duration_sec=5.0)
+            next_tick += period
+            delay = next_tick - time.monotonic()
+            if delay < -period:  # fell far behind: do not burst to catch up
+                next_tick = time.monotonic()
+            elif delay > 0:
+                time.sleep(delay)
+
+    def _tick(self, now):
+        v = self._vehicle
+        timeout = self._p['link_timeout']
+        alive = now - v.heartbeat_time < timeout or \
+            now - self._telemetry.rx_time < min(1.0, timeout)
+        lost = v.connected and not alive
+        if lost:
+            v.connected = False
+            self._counters['link_losses'] += 1
+            self.get_logger().warn(f'link to the vehicle lost (no HEARTBEAT for '
+                                   f'{now - v.heartbeat_time:.1f} s)')
+        if self._p['auto_start'] and not self._started and alive and v.position is not None:
+            self._started = True
+            self._seq.start(now, v)
+        for command, params in self._seq.update(now, v):
+            self._send_command(command, params)
+        if self._seq.target is not None and self._hears_vehicle(now):
+            self._send_target(self._seq.target)
+        self._publish_status()
+        if lost:
+            self._on_diagnostics()  # link_alive false and the diagnostic now, not in 1 s
+
+    def _hears_vehicle(self, now):
+        """Stream only while positions arrive: nothing blind, nothing to a vehicle just back."""
+        return now - self._vehicle.position_time < STREAM_WITHOUT_POSITION
+
+    # ---- ROS in ----------------------------------------------------------------------------
+
+    def _on_setpoint(self, msg):
+        now = time.monotonic()
+        vel = [msg.velocity.x, msg.velocity.y, msg.velocity.z]
+        with self._lock:
+            ok = self._seq.on_setpoint(now, [msg.position.x, msg.position.y, msg.position.z],
+                                       vel, msg.yaw)
+            if not ok:
+                self.get_logger().warn('dropped a non-finite setpoint', throttle_duration_sec=5.0)
+                return
+            if self._seq.step == offboard.FOLLOWING:
+                self._seq.update(now, self._vehicle)
+                if self._seq.target is self._seq.setpoint and self._hears_vehicle(now):
+                    self._send_target(self._seq.target)  # on the wire now, not at the next tick
+
+    # ---- MAVLink in ------------------------------------------------------------------------
+
+    def _receive_loop(self):
+        while self._running:
+            try:
+                msgs = self._link.recv(0.1)
+            except Exception as exc:
+                if self._shutting_down():
+                    return
+                self.get_logger().warn(f'MAVLink receive failed ({exc}); retrying',
+                                       throttle_duration_sec=5.0)
+                time.sleep(0.5)
+                continue
+            for msg in msgs:
+                try:
+                    self._handle(msg)
+                except Exception as exc:  # a bad field must not kill the receiver
+                    if self._shutting_down():
+                        return
+                    self._counters['handler_errors'] += 1
+                    self.get_logger().warn(f'dropped {msg.get_type()}: {exc}',
+                                           throttle_duration_sec=5.0)
+
+    def _shutting_down(self):
+        return not self._running or not self.context.ok()
+
+    def _handle(self, msg):
+        now = time.monotonic()
+        with self._lock:
+            events = self._telemetry.observe(msg, now)
+            for kind, value in events:
+                if kind == telemetry.INFO:
+                    self.get_logger().info(value)
+                elif kind == telemetry.WARN:
+                    self.get_logger().warn(value)
+                elif kind == telemetry.REBOOT:
+                    self._seq.on_reboot(now, self._vehicle)
+                elif kind == telemetry.ACK:
+                    self._seq.on_ack(*value, now)
+                elif kind == telemetry.TIMESYNC:
+                    self._link.send(self._link.mav.timesync_encode(time.monotonic_ns(), value))
+        if (telemetry.POSITION, None) in events:
+            self._publish_state()  # outside the lock: a setpoint arriving meanwhile goes out
+
+    # ---- ROS out ---------------------------------------------------------------------------
+
+    def _publish_state(self):
+        v, tm = self._vehicle, self._telemetry
+        stamp = self.get_clock().now().to_msg()
+        s = VehicleState(link_alive=v.connected, armed=v.armed, mode=px4.mode_name(v.custom_mode),
+                         custom_mode=int(v.custom_mode), landed_state=int(v.landed_state),
+                         yaw=float(v.yaw), battery_voltage=float(tm.battery[0]),
+                         battery_remaining=float(tm.battery[1]),
+                         energy_consumed=float(tm.energy),
+                         time_boot=float(tm.time_boot or 0.0))
+        s.header.stamp = stamp
+        s.header.frame_id = 'map'
+        if v.position is not None:
+            s.position.x, s.position.y, s.position.z = (float(c) for c in v.position)
+            s.velocity.x, s.velocity.y, s.velocity.z = (float(c) for c in tm.velocity)
+        self._state_pub.publish(s)
+        if v.position is not None:
+            pose = PoseStamped()
+            pose.header = s.header
+            pose.pose.position = s.position
+            pose.pose.orientation.z = math.sin(v.yaw / 2.0)
+            pose.pose.orientation.w = math.cos(v.yaw / 2.0)
+            self._pose_pub.publish(pose)
+
+    def _publish_status(self, force=False):
+        shown, step, message = self._seq.status
+        state = STATE_OF_STEP[shown]
+        key = (state, step, message)
+        if key == self._last_status and not force:
+            return
+        if key != self._last_status:
+            self.get_logger().info(f'mission {step}: {message}')
+        self._last_status = key
+        msg = MissionStatus(state=state, state_name=step, node=self.get_fully_qualified_name(),
+                            message=message)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
+
+    def _on_diagnostics(self):
+        with self._lock:
+            v = self._vehicle
+            if not v.connected:
+                self._publish_state()
+            values = dict(self._link.counters(), **self._seq.counters,
+                          **self._telemetry.counters, **self._counters)
+            values.update(step=self._seq.step, mode=px4.mode_name(v.custom_mode),
+                          armed=v.armed, peer=self._link.peer)
+            self._publish_status(force=True)
+        level = 'ok' if v.connected else 'warn'
+        if self._seq.step in (offboard.ERROR, offboard.FAILSAFE):
+            level = 'error'
+        self._diag.report(level, f'link {"alive" if v.connected else "lost"}, '
+                          f'{self._seq.step}: {self._seq.message}', **values)
+
+    def destroy_node(self):
+        """Stop the threads and close the link before the node goes."""
+        self._running = False
+        for thread in (self._rx, self._tx):
+            thread.join(timeout=2.0)
+        self._link.close()
+        super().destroy_node()
+
+
+def main(args=None):
+    """Entry point of the mavlink_bridge executable."""
+    return run_node(MavlinkBridge, args, threads=1)

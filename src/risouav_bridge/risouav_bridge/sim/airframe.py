@@ -1,0 +1,228 @@
+"""
+The simulated airframe: the paper's vehicle model, its position controller, noise, battery.
+
+The airframe follows the paper's model, eq. (1): x' = v cos(theta), y' = v sin(theta),
+z' = u, theta' = omega with 0 <= v <= V_max, |u| <= U_max, |omega| <= W_max, and the
+acceleration limits of eq. (14) applied to v, u and omega. Horizontal motion is along the
+heading (the RIS keeps roll and pitch fixed), so the position controller turns the vehicle
+towards where it must go and slows down while its heading is off; a yaw setpoint is only
+followed while hovering (when the model has no horizontal speed to give a direction). This
+is a departure from a real multicopter, which can fly sideways, and it is on purpose: the
+planner's inputs (eq. (13)) assume this model. Limits are the scenario's
+`risouav_planner.scenario.UavLimits` (see `config.sim_limits`). Pure numpy, no rclpy.
+"""
+
+import math
+
+import numpy as np
+
+from risouav_bridge.mavlink import px4
+
+
+def _approach(current, target, max_step):
+    return current + float(np.clip(target - current, -max_step, max_step))
+
+
+class Dynamics:
+    """
+    The state of eq. (1): position p (ENU, m), heading theta (rad), inputs v, u, omega.
+
+    `step` applies commanded inputs through the acceleration limits of eq. (14), clips them
+    to the speed limits of eq. (1), and integrates with forward Euler; wind (ENU, m/s) adds
+    to the ground velocity. The ground (z = ground_z) cannot be passed downwards.
+    """
+
+    def __init__(self, limits, position, yaw=0.0, ground_z=None):
+        self.limits = limits
+        self.p = np.array(position, dtype=float)
+        self.theta = float(px4.wrap_pi(yaw))
+        self.v = 0.0
+        self.u = 0.0
+        self.omega = 0.0
+        self.ground_z = float(self.p[2] if ground_z is None else ground_z)
+
+    @property
+    def velocity(self):
+        """Return the ground speed vector (ENU, m/s) of the model inputs, wind excluded."""
+        return np.array([self.v * math.cos(self.theta), self.v * math.sin(self.theta), self.u])
+
+    @property
+    def on_ground(self):
+        """Tell whether the vehicle rests on the ground (within 2 cm)."""
+        return self.p[2] - self.ground_z < 0.02
+
+    def step(self, dt, v_cmd, u_cmd, w_cmd, wind=None, free_fall=False):
+        """Advance by dt seconds with commanded (v, u, omega)."""
+        lim = self.limits
+        if free_fall:  # disarmed in the air: no thrust
+            self.v = _approach(self.v, 0.0, lim.v_dot_max * dt)
+            self.u = max(self.u - 9.81 * dt, -20.0)
+            self.omega = 0.0
+        else:
+            self.v = _approach(self.v, float(np.clip(v_cmd, 0.0, lim.v_max)), lim.v_dot_max * dt)
+            self.u = _approach(self.u, float(np.clip(u_cmd, -lim.u_max, lim.u_max)),
+                               lim.u_dot_max * dt)
+            self.omega = _approach(self.omega, float(np.clip(w_cmd, -lim.w_max, lim.w_max)),
+                                   lim.w_dot_max * dt)
+        vel = self.velocity
+        if wind is not None and not self.on_ground:
+            vel = vel + wind
+        self.p = self.p + vel * dt
+        self.theta = float(px4.wrap_pi(self.theta + self.omega * dt))
+        if self.p[2] <= self.ground_z:
+            self.p[2] = self.ground_z
+            if self.u < 0.0:
+                self.u = 0.0
+            if free_fall:
+                self.v = 0.0
+
+
+class Target:
+    """An ENU position/velocity/yaw/yaw-rate target; None fields are not controlled."""
+
+    def __init__(self, position=None, velocity=None, yaw=None, yaw_rate=None, climb_limit=None):
+        self.position = None if position is None else np.asarray(position, dtype=float)
+        self.velocity = None if velocity is None else np.asarray(velocity, dtype=float)
+        self.yaw = yaw
+        self.yaw_rate = yaw_rate
+        self.climb_limit = climb_limit  # (max down speed, max up speed) m/s, or None
+
+
+class PositionController:
+    """
+    Cascaded position controller producing the model inputs (v, u, omega) of eq. (1).
+
+    Proportional position loop with a braking-distance profile (sqrt(2 a d)) and a small
+    integrator against wind, heading loop with the same profile. It lags the setpoint the way
+    a real position controller does: the acceleration limits of eq. (14) are respected.
+    """
+
+    def __init__(self, kp_xy=1.5, ki_xy=0.25, kp_z=1.2, kp_yaw=2.0, hover_speed=0.25):
+        self.kp_xy = kp_xy
+        self.ki_xy = ki_xy
+        self.kp_z = kp_z
+        self.kp_yaw = kp_yaw
+        self.hover_speed = hover_speed
+        self._integral = np.zeros(2)
+        self._translating = False
+
+    def reset(self):
+        """Forget the integrator (on mode changes)."""
+        self._integral[:] = 0.0
+        self._translating = False
+
+    def command(self, dyn, target, dt):
+        """Compute the inputs (v, u, omega) that move dyn towards target."""
+        lim = dyn.limits
+        vd = np.zeros(2)
+        if target.position is not None:
+            err = target.position[:2] - dyn.p[:2]
+            dist = float(np.hypot(*err))
+            if dist > 1e-6:
+                speed = min(lim.v_max, self.kp_xy * dist,
+                            math.sqrt(2.0 * 0.8 * lim.v_dot_max * dist))
+                vd = err / dist * speed
+            if dist < 1.0:  # integrate near the target only (no wind-up while catching up)
+                self._integral = np.clip(self._integral + err * dt, -4.0, 4.0)
+            else:
+                self._integral *= max(0.0, 1.0 - dt)
+            vd = vd + self.ki_xy * self._integral
+        if target.velocity is not None:
+            vd = vd + target.velocity[:2]
+        speed = float(np.hypot(*vd))
+        if speed > 2.0 * self.hover_speed:
+            self._translating = True
+        elif speed < 0.5 * self.hover_speed:
+            self._translating = False
+        if self._translating and speed > 1e-6:
+            heading = math.atan2(vd[1], vd[0])
+            err_h = float(px4.wrap_pi(heading - dyn.theta))
+            v_cmd = min(speed, lim.v_max) * max(0.0, math.cos(err_h)) ** 2
+            w_cmd = self._heading_rate(err_h, lim)
+        else:
+            v_cmd = 0.0
+            if target.yaw is not None:
+                w_cmd = self._heading_rate(float(px4.wrap_pi(target.yaw - dyn.theta)), lim)
+            elif target.yaw_rate is not None:
+                w_cmd = float(target.yaw_rate)
+            else:
+                w_cmd = 0.0
+        u_cmd = 0.0
+        if target.position is not None:
+            ez = float(target.position[2] - dyn.p[2])
+            u_cmd = math.copysign(min(self.kp_z * abs(ez),
+                                      math.sqrt(2.0 * 0.8 * lim.u_dot_max * abs(ez))), ez)
+        if target.velocity is not None:
+            u_cmd += float(target.velocity[2])
+        if target.climb_limit is not None:
+            u_cmd = float(np.clip(u_cmd, -target.climb_limit[0], target.climb_limit[1]))
+        return v_cmd, u_cmd, w_cmd
+
+    def _heading_rate(self, err, lim):
+        mag = min(lim.w_max, self.kp_yaw * abs(err),
+                  math.sqrt(2.0 * 0.8 * lim.w_dot_max * abs(err)))
+        return math.copysign(mag, err)
+
+
+class GaussMarkov:
+    """First-order Gauss-Markov noise (stationary std sigma, correlation time tau), seeded."""
+
+    def __init__(self, rng, sigma, tau, dim=3):
+        self.rng = rng
+        self.sigma = np.broadcast_to(np.asarray(sigma, dtype=float), (dim,)).copy()
+        self.tau = tau
+        self.value = self.sigma * rng.standard_normal(dim) if np.any(self.sigma > 0) else \
+            np.zeros(dim)
+
+    def step(self, dt):
+        """Advance and return the new value."""
+        if not np.any(self.sigma > 0):
+            return self.value
+        a = math.exp(-dt / self.tau)
+        self.value = a * self.value + math.sqrt(1 - a * a) * self.sigma * \
+            self.rng.standard_normal(self.value.shape)
+        return self.value
+
+
+class Battery:
+    """
+    Battery drained by the propulsion power model of the physics core.
+
+    Power in the air is `propulsion_power(v_h, u)` (risouav_planner.energy, Zeng et al. 2019
+    rotary-wing model plus climb term); armed on the ground it idles at 10 % of hover power.
+    Voltage follows a linear 4S curve from 16.8 V (full) to 14.0 V (empty).
+    """
+
+    def __init__(self, capacity_wh, power_fn, cells=4):
+        self.capacity_j = float(capacity_wh) * 3600.0
+        self.power_fn = power_fn
+        self.cells = cells
+        self.consumed_j = 0.0
+        self.consumed_ah = 0.0
+        self.power = 0.0
+
+    @property
+    def remaining(self):
+        """Return the remaining fraction 0..1."""
+        return max(0.0, 1.0 - self.consumed_j / self.capacity_j)
+
+    @property
+    def voltage(self):
+        """Return the pack potential in V."""
+        return self.cells * (3.5 + 0.7 * self.remaining)
+
+    @property
+    def current(self):
+        """Return the current draw (A)."""
+        return self.power / self.voltage
+
+    def step(self, dt, v_h, u, armed, in_air):
+        """Integrate the drain over dt seconds."""
+        if not armed:
+            self.power = 0.0
+        elif in_air:
+            self.power = float(self.power_fn(v_h, u))
+        else:
+            self.power = 0.1 * float(self.power_fn(0.0, 0.0))
+        self.consumed_j += self.power * dt
+        self.consumed_ah += self.current * dt / 3600.0

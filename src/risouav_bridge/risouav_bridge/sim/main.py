@@ -1,0 +1,130 @@
+"""
+risouav_sim: a simulated PX4-style multicopter behind a MAVLink 2 endpoint (no rclpy).
+
+The airframe flies the paper's model, eq. (1), within the limits of eq. (14) (sim.airframe);
+on the wire it answers an offboard client as PX4 does (sim.commander) and streams PX4 SITL's
+onboard telemetry set (sim.telemetry). Garbage is counted and dropped (mavlink.link).
+"""
+
+import argparse
+import signal
+import sys
+
+from risouav_planner.errors import RisouavError
+from risouav_planner.scenario import load_scenario
+
+from risouav_bridge.mavlink.link import load_signing_key, MavlinkLink
+from risouav_bridge.sim.config import SimConfig, sim_limits
+from risouav_bridge.sim.vehicle import SimVehicle
+
+
+def build_parser():
+    """Command line of risouav_sim; its defaults are SimConfig's."""
+    d = SimConfig()
+    lim = d.limits
+    p = argparse.ArgumentParser(prog='risouav_sim', description=__doc__.split('\n\n')[1],
+                                allow_abbrev=False)
+    p.add_argument('--connection', default='udpout:127.0.0.1:14540',
+                   help='MAVLink endpoint (pymavlink URL); PX4 SITL sends to 14540')
+    p.add_argument('--system-id', type=int, default=d.system_id)
+    p.add_argument('--home-lat', type=float, default=d.home[0], help='deg, local origin')
+    p.add_argument('--home-lon', type=float, default=d.home[1], help='deg, local origin')
+    p.add_argument('--home-alt', type=float, default=d.home[2], help='m AMSL, local origin')
+    p.add_argument('--start', type=float, nargs=3, default=list(d.start),
+                   metavar=('X', 'Y', 'Z'), help='start position on the ground, ENU m')
+    p.add_argument('--start-yaw', type=float, default=d.start_yaw, help='rad from east (ENU)')
+    p.add_argument('--offboard-loss-timeout', type=float, default=d.loss_timeout,
+                   help='COM_OF_LOSS_T, s')
+    p.add_argument('--failsafe', choices=['hold', 'land'], default=d.failsafe,
+                   help='COM_OBL_RC_ACT: action on offboard loss')
+    p.add_argument('--wind', type=float, nargs=3, default=list(d.wind),
+                   metavar=('E', 'N', 'U'), help='mean wind, m/s ENU')
+    p.add_argument('--gust', type=float, default=d.gust, help='gust std, m/s (tau 5 s)')
+    p.add_argument('--gps-noise', type=float, default=d.gps_noise,
+                   help='reported-position noise std, m (Gauss-Markov, tau 2 s)')
+    p.add_argument('--seed', type=int, default=d.seed)
+    p.add_argument('--v-max', type=float, default=lim.v_max, help='V_max, m/s')
+    p.add_argument('--u-max', type=float, default=lim.u_max, help='U_max, m/s')
+    p.add_argument('--w-max', type=float, default=lim.w_max, help='W_max, rad/s')
+    p.add_argument('--v-dot-max', type=float, default=lim.v_dot_max, help='m/s^2')
+    p.add_argument('--u-dot-max', type=float, default=lim.u_dot_max, help='m/s^2')
+    p.add_argument('--w-dot-max', type=float, default=lim.w_dot_max, help='rad/s^2')
+    p.add_argument('--rate', type=float, default=d.rate, help='physics rate, Hz (>= 100)')
+    p.add_argument('--speed-factor', type=float, default=d.speed_factor,
+                   help='sim time runs this many times faster than wall time')
+    p.add_argument('--takeoff-altitude', type=float, default=d.takeoff_altitude,
+                   help='MIS_TAKEOFF_ALT, m')
+    p.add_argument('--rtl-altitude', type=float, default=d.rtl_altitude,
+                   help='RTL_RETURN_ALT, m')
+    p.add_argument('--battery-wh', type=float, default=d.battery_wh,
+                   help='battery capacity, Wh')
+    p.add_argument('--signing-key-file', default='',
+                   help='MAVLink 2 signing key (32 raw bytes or 64 hex chars); empty: off')
+    p.add_argument('--duration', type=float, default=None, help='stop after this sim time, s')
+    p.add_argument('--scenario', default='',
+                   help='scenario directory: start on the ground under its UAV start pose, with '
+                        'its limits of (1) and (14) (explicit options still win)')
+    return p
+
+
+def scenario_defaults(path):
+    """Option defaults taken from a scenario: the start pose's ground point and the limits."""
+    sc = load_scenario(path)
+    lim = sc.limits
+    x, y, _ = sc.uav_start
+    return {'start': [float(x), float(y), 0.0], 'start_yaw': float(sc.uav_start_yaw),
+            'v_max': lim.v_max, 'u_max': lim.u_max, 'w_max': lim.w_max,
+            'v_dot_max': lim.v_dot_max, 'u_dot_max': lim.u_dot_max,
+            'w_dot_max': lim.w_dot_max}
+
+
+def config_from_args(args):
+    """Return the SimConfig of parsed options (ValueError names a setting the sim refuses)."""
+    limits = sim_limits(args.v_max, args.u_max, args.w_max, args.v_dot_max, args.u_dot_max,
+                        args.w_dot_max)
+    return SimConfig(
+        limits=limits, start=tuple(args.start), start_yaw=args.start_yaw,
+        home=(args.home_lat, args.home_lon, args.home_alt),
+        loss_timeout=args.offboard_loss_timeout, failsafe=args.failsafe, wind=tuple(args.wind),
+        gust=args.gust, gps_noise=args.gps_noise, seed=args.seed, rate=args.rate,
+        speed_factor=args.speed_factor, takeoff_altitude=args.takeoff_altitude,
+        rtl_altitude=args.rtl_altitude, battery_wh=args.battery_wh, system_id=args.system_id)
+
+
+def main(argv=None):
+    """Entry point of the risouav_sim executable."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.scenario:
+        try:
+            parser.set_defaults(**scenario_defaults(args.scenario))
+        except RisouavError as exc:
+            print(f'risouav_sim: {exc}', file=sys.stderr, flush=True)
+            return 2
+        args = parser.parse_args(argv)
+    stop = []
+
+    def on_signal(signum, frame):
+        stop.append(signum)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
+        link = MavlinkLink(args.connection, args.system_id, 1, signing_key=key)
+        sim = SimVehicle(link, config_from_args(args), log=lambda s: print(s, flush=True))
+    except (ValueError, OSError, ImportError) as exc:
+        print(f'risouav_sim: {exc}', file=sys.stderr, flush=True)
+        return 2
+    print(f'risouav_sim ready: {args.connection} local_port={link.local_port} '
+          f'signing={"on" if key else "off"} speed_factor={args.speed_factor}', flush=True)
+    try:
+        sim.run(should_stop=lambda: bool(stop), duration=args.duration)
+    finally:
+        c = dict(sim.counters, **link.counters())
+        print('risouav_sim stopped: ' + ' '.join(f'{k}={v}' for k, v in c.items()), flush=True)
+        link.close()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""
+The simulated vehicle's telemetry: PX4 SITL's onboard stream set, encoded from its state.
+
+The onboard (offboard API) link of PX4 SITL streams these messages at these rates
+(PX4-Autopilot src/modules/mavlink/mavlink_main.cpp, the "Onboard" mode of configure_streams).
+Positions are reported with the GPS noise of the vehicle, NED on the wire. No rclpy.
+"""
+
+import math
+
+from risouav_bridge.mavlink import px4
+
+# PX4 SITL onboard-link stream rates (Hz).
+TELEMETRY_RATES = {'HEARTBEAT': 1.0, 'LOCAL_POSITION_NED': 30.0, 'ATTITUDE': 100.0,
+                   'GLOBAL_POSITION_INT': 50.0, 'SYS_STATUS': 5.0, 'EXTENDED_SYS_STATE': 5.0,
+                   'HOME_POSITION': 0.5, 'BATTERY_STATUS': 0.5, 'TIMESYNC': 10.0}
+MAV_STATE_CRITICAL = 5
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+
+
+class TelemetryStreams:
+    """The telemetry of one vehicle (a sim.commander.Commander) sent on its MAVLink link."""
+
+    def __init__(self, vehicle, link):
+        self.vehicle = vehicle
+        self.link = link
+        self._next = {name: 0.0 for name in TELEMETRY_RATES}
+
+    def send_due(self, t):
+        """Send every stream that is due at sim time t."""
+        for name, rate in TELEMETRY_RATES.items():
+            if t + 1e-9 >= self._next[name]:
+                self._next[name] = max(self._next[name] + 1.0 / rate, t)
+                self.link.send(getattr(self, '_msg_' + name.lower())(t))
+
+    def _reported(self):
+        dyn = self.vehicle.dyn
+        p = dyn.p + self.vehicle.gps.value
+        return px4.enu_to_ned(p), px4.enu_to_ned(dyn.velocity)
+
+    def _msg_heartbeat(self, t):
+        veh = self.vehicle
+        main, sub = px4.split_custom_mode(veh.mode)
+        base = px4.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+        if main in (px4.MAIN_POSCTL, px4.MAIN_AUTO, px4.MAIN_OFFBOARD):
+            base |= MAV_MODE_FLAG_GUIDED_ENABLED
+        if main == px4.MAIN_AUTO:
+            base |= MAV_MODE_FLAG_AUTO_ENABLED
+        if veh.armed:
+            base |= px4.MAV_MODE_FLAG_SAFETY_ARMED
+        state = px4.MAV_STATE_ACTIVE if veh.armed else px4.MAV_STATE_STANDBY
+        if veh.failsafe_active and veh.armed:
+            state = MAV_STATE_CRITICAL
+        return self.link.mav.heartbeat_encode(px4.MAV_TYPE_QUADROTOR, px4.MAV_AUTOPILOT_PX4,
+                                              base, veh.mode, state, 3)
+
+    def _msg_local_position_ned(self, t):
+        pos, vel = self._reported()
+        return self.link.mav.local_position_ned_encode(
+            int(t * 1000), *map(float, pos), *map(float, vel))
+
+    def _msg_attitude(self, t):
+        dyn = self.vehicle.dyn
+        return self.link.mav.attitude_encode(
+            int(t * 1000), 0.0, 0.0, px4.yaw_enu_to_ned(dyn.theta), 0.0, 0.0, -dyn.omega)
+
+    def _msg_global_position_int(self, t):
+        veh = self.vehicle
+        pos, vel = self._reported()
+        lat, lon, alt = px4.local_to_global(pos[0], pos[1], pos[2], *veh.home_geo)
+        rel = -pos[2] + veh.home_local[2]
+        hdg = int(round(math.degrees(px4.yaw_enu_to_ned(veh.dyn.theta)) * 100)) % 36000
+        return self.link.mav.global_position_int_encode(
+            int(t * 1000), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+            int(round(rel * 1000)), *[int(round(v * 100)) for v in vel], hdg)
+
+    def _msg_sys_status(self, t):
+        s = px4.SENSORS_NOMINAL
+        bat = self.vehicle.battery
+        return self.link.mav.sys_status_encode(
+            s, s, s, 100, int(bat.voltage * 1000), int(bat.current * 100),
+            int(bat.remaining * 100), 0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def _msg_extended_sys_state(self, t):
+        return self.link.mav.extended_sys_state_encode(0, self.vehicle.landed_state)
+
+    def _msg_home_position(self, t):
+        veh = self.vehicle
+        h = px4.enu_to_ned(veh.home_local)
+        lat, lon, alt = px4.local_to_global(h[0], h[1], h[2], *veh.home_geo)
+        return self.link.mav.home_position_encode(
+            int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+            *map(float, h), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(t * 1e6))
+
+    def _msg_battery_status(self, t):
+        bat = self.vehicle.battery
+        cell = int(bat.voltage / bat.cells * 1000)
+        return self.link.mav.battery_status_encode(
+            0, 1, 3, 2500, [cell] * bat.cells + [65535] * (10 - bat.cells),
+            int(bat.current * 100), int(bat.consumed_ah * 1000), int(bat.consumed_j / 100),
+            int(bat.remaining * 100), 0, 1, [0, 0, 0, 0], 0, 0)
+
+    def _msg_timesync(self, t):
+        return self.link.mav.timesync_encode(0, int(t * 1e9))

@@ -1,0 +1,3 @@
+"""risouav_planner's tests take their fixtures from risouav_planner.testing (see there)."""
+
+from risouav_planner.testing import pytest_configure  # noqa: F401  (the hook pytest calls)
