@@ -3,7 +3,8 @@
 
 Each benchmark module defines run() returning a list of dicts with keys figure, value, unit,
 target (a string such as '>= 200000' or '' when the issue sets none) and settings (a dict of
-the command's settings). Pass module names (e.g. `python bench/run.py los`) to run a subset.
+the command's settings). Pass module names (e.g. `python bench/run.py physics`) to run a
+subset: its rows replace that benchmark's rows in bench/results.json, the others are kept.
 """
 
 import importlib.util
@@ -60,10 +61,20 @@ def main(argv):
     for r in results:
         print(f"{r['figure']:<{width}}  {r['value']:>14.6g}  {r['unit']:<8}  "
               f"{r['target']:<12}  {r['meets_target']}")
+    path = HERE / 'results.json'
+    ran = {r['benchmark'] for r in results} | set(failed)
+    if wanted and path.exists():  # a subset run keeps the other benchmarks' last rows
+        try:
+            kept = [r for r in json.loads(path.read_text()).get('results', [])
+                    if r.get('benchmark') not in ran]
+        except ValueError:
+            kept = []
+        results = kept + results
     out = {'machine': {'python': platform.python_version(), 'cpu': platform.processor(),
                        'node': platform.node()},
-           'date': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'results': results}
-    (HERE / 'results.json').write_text(json.dumps(out, indent=2) + '\n')
+           'date': time.strftime('%Y-%m-%dT%H:%M:%S%z'), 'results': results,
+           'failed': sorted(failed)}
+    path.write_text(json.dumps(out, indent=2) + '\n')
     print(f'wrote {HERE / "results.json"}')
     return 1 if failed else 0
 
