@@ -103,7 +103,8 @@ def measure(rate, with_latency):
             ['mavlink_bridge', '--ros-args', '-p', f'connection:=udpin:127.0.0.1:{bridge_port}',
              '-p', f'setpoint_rate:={float(rate)}', '-p', 'auto_start:=true',
              '-p', 'takeoff_altitude:=3.0', '-p', 'publish_raw:=false',
-             '-p', 'setpoint_timeout:=0.5'],
+             '-p', 'setpoint_timeout:=0.5',
+             '-p', 'expected_setpoint_publisher:=bench_mavlink'],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         procs.append(bridge)
         _wait_line(bridge, 'ready', 30)

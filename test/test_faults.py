@@ -121,9 +121,9 @@ def call(test_node, service, timeout=20.0):
 
 
 def start_graph(launch, tmp_path, **arguments):
-    """Start the mission launch file on dense_urban (record to tmp_path/bag); see wait_ready."""
+    """Start the mission launch file on dense_urban (record to tmp_path/bag), no respawn."""
     args = dict(scenario=SCENARIO, mavlink_port=free_udp_port(), record=tmp_path / 'bag',
-                seed=0)
+                seed=0, respawn='false')  # these tests kill and restart processes themselves
     args.update(arguments)
     return launch(launch_file_path(), **args)
 
@@ -311,7 +311,8 @@ def test_vehicle_restart_new_boot_no_stale_setpoints(launch, test_node, tmp_path
     graph.assert_wait_for('ready', 'risouav_sim', timeout=60)
     t_boot, _ = obs.first(obs.states, t_restart, lambda s: s.link_alive and
                           s.time_boot < old_boot - 1.0, 30, 'new boot not seen')
-    _, new = obs.first(obs.states, t_boot - 0.01, lambda s: s.landed_state == VehicleState.LANDED_STATE_ON_GROUND, 2,
+    on_ground = VehicleState.LANDED_STATE_ON_GROUND
+    _, new = obs.first(obs.states, t_boot - 0.01, lambda s: s.landed_state == on_ground, 2,
                        'the new boot not reported on the ground')
     assert not new.armed and new.position.z < 0.5
     obs.first(obs.status, t_restart, lambda s: 'rebooted' in s.message, 5,

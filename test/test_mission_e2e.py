@@ -70,15 +70,21 @@ class Watcher:
         self._thread.join(2)
 
 
-def run_mission(tmp_path, watcher, extra=(), during=None, timeout=420):
-    """Run `risouav mission` to completion; call during(proc) while it flies."""
-    out = tmp_path / 'mission'
+def start_mission(out, *extra):
+    """Start `risouav mission` on dense_urban in its own session; (proc, lines, reader)."""
     cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     lines = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     reader.start()
+    return proc, lines, reader
+
+
+def run_mission(tmp_path, watcher, extra=(), during=None, timeout=420):
+    """Run `risouav mission` to completion; call during(proc) while it flies."""
+    out = tmp_path / 'mission'
+    proc, lines, reader = start_mission(out, *extra)
     try:
         if during is not None:
             during(proc, lines)
@@ -193,7 +199,8 @@ def test_mission_keeps_los_and_survives_bad_input(tmp_path, test_node):
     assert_flight_ok(figures, report, scenario)
     assert (tmp_path / 'mission' / 'track.csv').exists()
     assert (tmp_path / 'mission' / 'fig6d.png').exists()
-    assert watcher.vehicle is not None and watcher.vehicle.landed_state == VehicleState.LANDED_STATE_ON_GROUND
+    assert watcher.vehicle is not None
+    assert watcher.vehicle.landed_state == VehicleState.LANDED_STATE_ON_GROUND
     assert not watcher.vehicle.armed
 
 

@@ -18,6 +18,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AmbulanceState.msg"
   "msg/MissionStatus.msg"
   "msg/MavlinkPacket.msg"
+  "msg/Authentication.msg"
+  "msg/GroundCommand.msg"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>risouav_msgs</name>
   <version>0.1.0</version>
-  <description>Interfaces of the RISoUAV onboard graph: map route, tube path, setpoints, RIS phase shifts, link quality, vehicle state, mission status.</description>
+  <description>Interfaces of the RISoUAV onboard graph: map route, tube path, setpoints, RIS phase shifts, link quality, vehicle state, mission status, signed ground commands.</description>
   <maintainer email="team@risouav.dev">RISoUAV team</maintainer>
   <license>Apache-2.0</license>
 

@@ -20,3 +20,5 @@ mavlink_bridge:
     command_attempts: 5
     signing_key_file: ""
     publish_raw: true
+    resume_after_failsafe: true         # resume after a link/stream failsafe, never a pilot's
+    hold_land_timeout: 30.0             # s of planner silence before landing; 0 = never

@@ -15,6 +15,12 @@ launch:
 - arg: {name: speed_noise, default: "0.0"}
 - arg: {name: seed, default: "0"}
 - arg: {name: sim_args, default: ""}
+# MAVLink 2 signing key file shared by the bridge and the vehicle (mode 0600); "" = off.
+- arg: {name: signing_key, default: ""}
+# HMAC keys (mode 0600) of what comes from off board: the dispatcher's route (ambulance signs,
+# route_listener verifies) and ground-station commands (/ground/command); "" = unsigned taken.
+- arg: {name: route_key_file, default: ""}
+- arg: {name: command_key_file, default: ""}
 # Optional UDP fault proxy on the MAVLink link (vehicle -> proxy_port -> mavlink_port).
 - arg: {name: fault_proxy, default: "false"}
 - arg: {name: proxy_port, default: "14541"}
@@ -23,6 +29,11 @@ launch:
 - arg: {name: link_jitter, default: "0.0"}
 - arg: {name: proxy_args, default: ""}
 - arg: {name: record_args, default: ""}
+# Onboard nodes that can pick up again after a crash (they re-read the latched /route and
+# /tube_path; a respawned bridge is engaged again by `risouav mission`) are respawned after
+# respawn_delay s. The simulated vehicle, the ambulance, the fault proxy and the recorder are not.
+- arg: {name: respawn, default: "true"}
+- arg: {name: respawn_delay, default: "1.0"}
 
 - executable:
     name: fault_proxy
@@ -31,16 +42,21 @@ launch:
 
 - executable:
     name: risouav_sim
-    cmd: "risouav_sim --connection $(var vehicle_connection) --scenario $(var scenario) --seed $(var seed) $(var sim_args)"
+    cmd: "risouav_sim --connection $(var vehicle_connection) --scenario $(var scenario) --seed $(var seed) --signing-key-file '$(var signing_key)' $(var sim_args)"
 
 - node:
     pkg: risouav_bridge
     exec: mavlink_bridge
     name: mavlink_bridge
+    respawn: "$(var respawn)"
+    respawn_delay: "$(var respawn_delay)"
     param:
     - {from: "$(find-pkg-share risouav_bridge)/config/bridge.yaml"}
     - {name: connection, value: "$(var bridge_connection)"}
+    - {name: signing_key_file, value: "'$(var signing_key)'"}
+    - {name: command_key_file, value: "'$(var command_key_file)'"}
     - {name: scenario, value: "$(var scenario)"}
+    - {name: resume_after_failsafe, value: true}
 
 - node:
     pkg: risouav_planner
@@ -48,6 +64,7 @@ launch:
     name: ambulance
     param:
     - {name: scenario, value: "$(var scenario)"}
+    - {name: route_key_file, value: "'$(var route_key_file)'"}
     - {name: late_factor, value: "$(var late_factor)"}
     - {name: delay, value: "$(var ambulance_delay)"}
     - {name: stop_at, value: "$(var stop_at)"}
@@ -59,8 +76,11 @@ launch:
     pkg: risouav_planner
     exec: route_listener
     name: route_listener
+    respawn: "$(var respawn)"
+    respawn_delay: "$(var respawn_delay)"
     param:
     - {name: scenario, value: "$(var scenario)"}
+    - {name: route_key_file, value: "'$(var route_key_file)'"}
     remap:
     - {from: route_in, to: /ambulance/route}
 
@@ -68,6 +88,8 @@ launch:
     pkg: risouav_planner
     exec: tube_planner
     name: tube_planner
+    respawn: "$(var respawn)"
+    respawn_delay: "$(var respawn_delay)"
     param:
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
@@ -76,6 +98,8 @@ launch:
     pkg: risouav_planner
     exec: receding_horizon
     name: receding_horizon
+    respawn: "$(var respawn)"
+    respawn_delay: "$(var respawn_delay)"
     param:
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
@@ -84,6 +108,8 @@ launch:
     pkg: risouav_beamformer
     exec: beamformer
     name: beamformer
+    respawn: "$(var respawn)"
+    respawn_delay: "$(var respawn_delay)"
     param:
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}

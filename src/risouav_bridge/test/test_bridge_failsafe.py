@@ -4,7 +4,8 @@ Setpoint silence over real processes: the bridge holds, and a dead stream makes 
 1. The planner falls silent: the bridge never replays its last (stale) target; it streams
    the last safe position, so the vehicle stays in OFFBOARD and stops where it was.
 2. The bridge's MAVLink stream stops (process frozen with SIGSTOP): after COM_OF_LOSS_T the
-   vehicle leaves OFFBOARD for AUTO.LOITER (position hold) and stays where it was.
+   vehicle leaves OFFBOARD for AUTO.LOITER (position hold) and stays where it was (with
+   resume_after_failsafe off; test_resume.py has the bridge resuming after such a failsafe).
 """
 
 import os
@@ -25,7 +26,7 @@ def _position(state):
 def test_setpoint_silence_holds_and_stream_loss_leaves_offboard(procs):  # noqa: F811
     sim, bridge, _ = start_pair(procs, ['--offboard-loss-timeout', '1.0'],
                                 ['auto_start:=true', 'takeoff_altitude:=4.0',
-                                 'setpoint_timeout:=0.5'])
+                                 'setpoint_timeout:=0.5', 'resume_after_failsafe:=false'])
     probe = RosProbe(int(procs.env['ROS_DOMAIN_ID']))
     try:
         probe.wait(lambda: probe.step == 'FOLLOWING', 40, 'FOLLOWING after auto_start')

@@ -39,6 +39,9 @@ def procs():
             p.stop()
 
 
+PROBE_NAME = 'bridge_test_probe'   # the bridge takes setpoints from this node only
+
+
 class RosProbe:
     """A test-side rclpy node: records vehicle_state/mission_status, publishes setpoints."""
 
@@ -51,7 +54,7 @@ class RosProbe:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node('bridge_test_probe', context=self.context)
+        self.node = rclpy.create_node(PROBE_NAME, context=self.context)
         self.states = []
         self.status = []
         self.node.create_subscription(VehicleState, 'vehicle_state', self.states.append, 50)
@@ -105,7 +108,7 @@ class RosProbe:
         """Return the bridge's last diagnostics values as a dict of str."""
         for arr in reversed(self.diagnostics):
             for st in arr.status:
-                if 'mavlink_bridge' in st.name:
+                if st.name.endswith('mavlink_bridge'):  # not its publisher guard's status
                     return {kv.key: kv.value for kv in st.values}
         return {}
 
@@ -124,7 +127,8 @@ def start_pair(procs, sim_args=(), bridge_params=(), bridge_first=True):
     """Start risouav_sim and mavlink_bridge on a fresh loopback port; return (sim, bridge)."""
     port = free_udp_port()
     bridge = procs.start(['mavlink_bridge', '--ros-args', '-p',
-                          f'connection:=udpin:127.0.0.1:{port}']
+                          f'connection:=udpin:127.0.0.1:{port}', '-p',
+                          f'expected_setpoint_publisher:={PROBE_NAME}']
                          + [a for kv in bridge_params for a in ('-p', kv)])
     bridge.wait_for('ready', 30)
     sim = procs.start(['risouav_sim', '--connection', f'udpout:127.0.0.1:{port}'] + list(sim_args))

@@ -94,6 +94,7 @@ def test_garbage_flood_changes_only_counters(procs):  # noqa: F811
 def test_signing_rejects_senders_without_the_key(procs, tmp_path):  # noqa: F811
     key = tmp_path / 'mavlink.key'
     key.write_text(os.urandom(32).hex() + '\n')
+    key.chmod(0o600)  # a key others can read is refused
     sim, bridge, bridge_port = start_pair(
         procs, ['--signing-key-file', str(key)],
         ['auto_start:=true', 'takeoff_altitude:=4.0', f'signing_key_file:={key}'])

@@ -4,6 +4,7 @@ import os
 import signal
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -116,3 +117,89 @@ def test_if_and_unless_select_entries(tmp_path):
     assert [p.name for p in LaunchDescription(path, {'sim': 'False'}).processes] == ['b']
     with pytest.raises(RisouavError, match='true/false'):
         LaunchDescription(path, {'sim': 'maybe'})
+
+
+def test_respawn_restarts_after_delay_until_shutdown(tmp_path):
+    """A respawning process is started again respawn_delay s after each exit, counted."""
+    starts = tmp_path / 'starts'
+    brief = tmp_path / 'brief.py'
+    brief.write_text(textwrap.dedent(f"""
+        import time
+        with open({str(starts)!r}, 'a') as f:
+            f.write(f'{{time.monotonic()}}\\n')
+        print('brief up', flush=True)
+        time.sleep(0.3)
+        """))
+    path = write(tmp_path, f"""
+        launch:
+        - arg: {{name: again, default: 'true'}}
+        - executable: {{cmd: {sys.executable} {brief}, name: brief, respawn: $(var again),
+                        respawn_delay: 1.0}}
+        - executable: {{cmd: {sys.executable} {brief}, name: once}}
+        """)
+    (spec, once) = LaunchDescription(path).processes
+    assert spec.respawn and spec.respawn_delay == 1.0 and not once.respawn
+    launch = Launch(LaunchDescription(path, {'again': 'true'}), echo=False).start(only={'brief'})
+    try:
+        wait = time.monotonic() + 60
+        while launch.respawns.get('brief', 0) < 2 and time.monotonic() < wait:
+            time.sleep(0.05)
+        assert launch.respawns.get('brief', 0) >= 2, launch.respawns
+    finally:
+        launch.shutdown(sigint_timeout=1.0, sigterm_timeout=1.0)
+    count = launch.respawns['brief']
+    time.sleep(2.0)  # past respawn_delay: nothing starts after the shutdown
+    times = [float(t) for t in starts.read_text().split()]
+    assert len(times) == count + 1, (times, count)
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    # each run lives 0.3 s (plus interpreter start-up), then waits the 1 s respawn_delay
+    assert all(g >= 1.3 for g in gaps), gaps
+    assert launch.respawns['brief'] == count
+
+
+def test_bad_respawn_values(tmp_path):
+    for body, problem in (('respawn: maybe', 'true/false'), ('respawn_delay: -1', '>= 0'),
+                          ('respawn_delay: soon', '>= 0')):
+        path = write(tmp_path, f'launch:\n- executable: {{cmd: echo a, {body}}}\n')
+        with pytest.raises(RisouavError, match=problem):
+            LaunchDescription(path)
+
+
+def test_shutdown_leaves_nothing_of_a_process_group(tmp_path):
+    """A grandchild a process started (same group) is gone after shutdown too."""
+    parent = tmp_path / 'parent.py'
+    pidfile = tmp_path / 'child.pid'
+    parent.write_text(textwrap.dedent(f"""
+        import signal, subprocess, sys, time
+        child = subprocess.Popen([sys.executable, '-c',
+                                  'import signal, time; signal.signal(signal.SIGINT, '
+                                  'signal.SIG_IGN); signal.signal(signal.SIGTERM, '
+                                  'signal.SIG_IGN); time.sleep(600)'])
+        open({str(pidfile)!r}, 'w').write(str(child.pid))
+        print('parent up', flush=True)
+        time.sleep(600)
+        """))
+    path = write(tmp_path, f"""
+        launch:
+        - executable: {{cmd: {sys.executable} {parent}, name: parent}}
+        """)
+    launch = Launch(LaunchDescription(path), echo=False).start()
+    try:
+        assert launch['parent'].wait_for_output('parent up', 10)
+        child = int(pidfile.read_text())
+        assert os.getpgid(child) == launch['parent'].popen.pid != os.getpgid(0)
+    finally:
+        launch.shutdown(sigint_timeout=0.5, sigterm_timeout=0.5)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and _alive(child):
+        time.sleep(0.05)
+    assert not _alive(child)
+
+
+def _alive(pid):
+    """Tell whether pid exists and is not a zombie (/proc, independent of the launcher)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False

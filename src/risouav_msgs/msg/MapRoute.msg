@@ -11,3 +11,8 @@ geometry_msgs/Point[] route_points
 
 # Segment travel times T[k] from R[k-1] to R[k], k = 1..K. s. Length = len(route_points) - 1.
 float64[] segment_times
+
+# The sender's signature over the whole message (Authentication.msg); empty = unsigned. Set by
+# the dispatcher on ambulance/route; the onboard /route that route_listener republishes
+# carries none (it is trusted by its publisher, not by a signature).
+Authentication auth

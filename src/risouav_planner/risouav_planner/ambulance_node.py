@@ -1,4 +1,11 @@
-"""ambulance: a simulated ground vehicle driving the route, publishing its pose and progress."""
+"""
+ambulance: a simulated ground vehicle driving the route, publishing its pose and progress.
+
+It also plays the dispatcher sharing the route from off board: given a `route_key_file`, it
+signs ambulance/route (risouav_planner.auth), as route_listener then requires.
+"""
+
+import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -7,6 +14,7 @@ from risouav_msgs.msg import MapRoute as MapRouteMsg
 from std_srvs.srv import Trigger
 
 from risouav_planner.ambulance import AmbulanceDrive
+from risouav_planner.auth import load_key, sign_message, Signer
 from risouav_planner.ros import Diagnostics, LATCHED_QOS, point, run_node
 from risouav_planner.route import load_route_file
 from risouav_planner.scenario import load_scenario
@@ -41,6 +49,8 @@ class Ambulance(Node):
         p('speed_noise', 0.0, d(description='relative std of segment durations',
                                 read_only=True))
         p('seed', 0, d(description='random seed of the speed noise', read_only=True))
+        p('route_key_file', '', d(description='key file (mode 600) to sign ambulance/route '
+                                  'with; empty = unsigned', read_only=True))
         g = self.get_parameter
         self._diag = Diagnostics(self)
         route = _route_from_params(g('scenario').value, g('route_file').value)
@@ -57,6 +67,9 @@ class Ambulance(Node):
                           segment_times=[float(t) for t in route.segment_times])
         msg.header.frame_id = 'map'
         msg.header.stamp = self.get_clock().now().to_msg()
+        if g('route_key_file').value:
+            sign_message(Signer(load_key(g('route_key_file').value)), msg, time.time_ns())
+            self.get_logger().info(f'route {route_id!r} signed with key {msg.auth.key_id}')
         self._route_pub.publish(msg)
         self.create_service(Trigger, '~/start', self._on_start)
         if g('autostart').value:

@@ -23,7 +23,7 @@ from nav_msgs.msg import Path
 from risouav_planner.errors import RisouavError
 from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
 from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, nav_path, point,
-                                 route_from_msg, run_node, scenario_parameters,
+                                 PublisherGuard, route_from_msg, run_node, scenario_parameters,
                                  tube_plan_from_msg)
 
 
@@ -59,12 +59,17 @@ class RecedingHorizonNode(Node):
         self._last = None          # (Command, started) of the last report planned from
         self._rate = ProgressRate()
         self._steps = 0
-        self.create_subscription(MapRouteMsg, 'route', self._on_route, LATCHED_QOS)
-        self.create_subscription(TubePath, 'tube_path', self._on_tube, LATCHED_QOS)
+        # issue 14: the planner-internal topics only from the planner's own nodes
+        self._route_guard = PublisherGuard.from_parameter(
+            self, 'expected_route_publisher', 'route_listener', MapRouteMsg, 'route',
+            self._on_route, LATCHED_QOS)
+        self._tube_guard = PublisherGuard.from_parameter(
+            self, 'expected_tube_publisher', 'tube_planner', TubePath, 'tube_path',
+            self._on_tube, LATCHED_QOS)
         self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
         self.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
         self.create_timer(1.0, self._report)
-        self._worker = LatestJobWorker(self._prepare)   # jobs: (stamp key, TubePath, route)
+        self._worker = LatestJobWorker(self._prepare, on_error=self._on_prepare_error)
 
     # ------------------------------------------------------------------ tubes
 
@@ -102,16 +107,18 @@ class RecedingHorizonNode(Node):
             return
         self._worker.submit((key, msg, route))
 
+    def _on_prepare_error(self, job, exc):
+        """Report a tube that cannot be followed; keep following the one in force."""
+        msg = job[1]
+        self.get_logger().error(f'tube of {msg.route_id!r} not followed: {exc!r}')
+        self._diag.report('error', f'tube of {msg.route_id!r} not followed: '
+                          f'{type(exc).__name__}: {exc}')
+
     def _prepare(self, job):
         """Sample a tube's slots (on the worker); it comes into force at the next report."""
         key, msg, route = job
-        try:
-            rh = RecedingHorizon(self._scenario, tube_plan_from_msg(msg, route), route,
-                                 np.random.default_rng(self._seed), self._horizon_slots)
-        except Exception as exc:  # a dead worker would never follow a tube again
-            self.get_logger().error(f'tube of {msg.route_id!r} not followed: {exc}')
-            self._diag.report('error', f'tube of {msg.route_id!r} not followed: {exc}')
-            return
+        rh = RecedingHorizon(self._scenario, tube_plan_from_msg(msg, route), route,
+                             np.random.default_rng(self._seed), self._horizon_slots)
         if self._worker.jobs()[0] is not None:
             return                 # a newer tube is waiting: this one would not be followed
         with self._lock:
@@ -220,7 +227,7 @@ class RecedingHorizonNode(Node):
         self._status_pub.publish(status)
         self._diag.report('ok', 'following' if started else 'holding the start pose',
                           solves=rh.solves, solve_p99_ms=f'{p99:.2f}', segment=cmd.segment,
-                          slot=cmd.slot, preparing=preparing)
+                          slot=cmd.slot, preparing=preparing, worker_errors=self._worker.errors)
 
     def destroy_node(self):
         """Stop the slot-sampling thread."""

@@ -12,8 +12,8 @@ from visualization_msgs.msg import MarkerArray
 
 from risouav_planner.errors import RisouavError
 from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, nav_path,
-                                 route_from_msg, run_node, scenario_parameters, tube_markers,
-                                 tube_to_msg)
+                                 PublisherGuard, route_from_msg, run_node, scenario_parameters,
+                                 tube_markers, tube_to_msg)
 from risouav_planner.stage1 import plan_tube
 
 
@@ -35,10 +35,18 @@ class TubePlanner(Node):
         self._lock = threading.Lock()
         self._vehicle = None
         self._last_good = None
-        self.create_subscription(MapRouteMsg, 'route', self._on_route, LATCHED_QOS)
+        self._route_guard = PublisherGuard.from_parameter(  # issue 14: /route is internal
+            self, 'expected_route_publisher', 'route_listener', MapRouteMsg, 'route',
+            self._on_route, LATCHED_QOS)
         self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
-        self._worker = LatestJobWorker(self._plan)
+        self._worker = LatestJobWorker(self._plan, on_error=self._on_plan_error)
         self._status(MissionStatus.IDLE, 'waiting for a route')
+
+    def _on_plan_error(self, msg, exc):
+        """Report a bug in planning one route; keep the last good tube, plan the next."""
+        self.get_logger().error(f'planning {msg.route_id!r} failed: {exc!r}')
+        self._status(MissionStatus.ERROR, f'planning {msg.route_id!r} failed: '
+                     f'{type(exc).__name__}: {exc}', msg.route_id)
 
     def _status(self, state, message, route_id=''):
         names = {MissionStatus.IDLE: 'IDLE', MissionStatus.PLANNING: 'PLANNING',

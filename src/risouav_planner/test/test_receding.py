@@ -147,3 +147,47 @@ def test_latest_job_worker_runs_the_newest_waiting_job_only():
         assert done == ['slow', 'c']
     finally:
         w.stop()
+
+
+def _wait_idle(w, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while w.jobs() != (None, None) and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+def test_latest_job_worker_reports_any_exception_and_serves_the_next_job():
+    """A job raising something other than RisouavError must not end the worker thread."""
+    done, errors = [], []
+
+    def work(job):
+        if job == 'bad':
+            return {}['missing']            # KeyError: a bug, not a user error
+        if job == 'worse':
+            raise ZeroDivisionError('division by zero in the planner')
+        done.append(job)
+    w = LatestJobWorker(work, on_error=lambda job, exc: errors.append((job, exc)))
+    try:
+        for job in ('bad', 'a', 'worse', 'b'):
+            w.submit(job)
+            _wait_idle(w)
+        assert done == ['a', 'b']
+        assert [(j, type(e)) for j, e in errors] == [('bad', KeyError),
+                                                     ('worse', ZeroDivisionError)]
+        assert w.errors == 2 and 'division by zero' in str(w.last_error)
+    finally:
+        w.stop()
+
+
+def test_latest_job_worker_survives_a_failing_error_callback():
+    done = []
+
+    def report(job, exc):
+        raise RuntimeError('the report failed too')
+    w = LatestJobWorker(lambda job: done.append(1 / job), on_error=report)
+    try:
+        for job in (0, 4):
+            w.submit(job)
+            _wait_idle(w)
+        assert done == [0.25] and w.errors == 1
+    finally:
+        w.stop()

@@ -18,7 +18,12 @@ def add_arguments(parser):
 
 
 def main(args):
-    """Run until Ctrl-C or a process exits; 0 when every process ended cleanly."""
+    """
+    Run until Ctrl-C (or SIGTERM, SIGHUP) or a process exits; 0 when every one ended cleanly.
+
+    SIGTERM and SIGHUP (docker stop, systemd, a closed terminal) stop the graph in launch's
+    order exactly as SIGINT does, so that no process is left running.
+    """
     try:
         launch = Launch(LaunchDescription(args.file, parse_launch_arguments(args.arguments)))
         launch.start()
@@ -26,14 +31,18 @@ def main(args):
         print(f'risouav launch: {exc}', file=sys.stderr)
         return 2
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
-    while not stop.is_set():
-        done = launch.exited()
-        if done and (args.exit_on_any or len(done) == len(launch.processes)):
-            break
-        stop.wait(0.2)
-    codes = launch.shutdown()
+    try:
+        while not stop.is_set():
+            done = [n for n in launch.exited() if not launch[n].spec.respawn]
+            if done and (args.exit_on_any or len(done) == len(launch.processes)):
+                break
+            stop.wait(0.2)
+    finally:
+        codes = launch.shutdown()
     for name, code in codes.items():
-        print(f'[launcher] {name} exited with {code}')
+        again = launch.respawns.get(name, 0)
+        print(f'[launcher] {name} exited with {code}' +
+              (f' (respawned {again} times)' if again else ''))
     return 0 if all(c in (0, -signal.SIGINT) for c in codes.values()) else 1

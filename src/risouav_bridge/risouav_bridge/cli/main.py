@@ -3,11 +3,11 @@
 import argparse
 import sys
 
-from risouav_bridge.cli import demo, launch, log, mission, plan, replay
+from risouav_bridge.cli import demo, ground, launch, log, mission, plan, replay
 
 # verb -> its module (add_arguments, main), in the order `risouav -h` lists them.
 VERBS = {'plan': plan, 'mission': mission, 'demo': demo, 'launch': launch, 'replay': replay,
-         'log': log}
+         'log': log, 'ground': ground}
 
 
 def build_parser():

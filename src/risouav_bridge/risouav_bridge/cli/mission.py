@@ -2,13 +2,14 @@
 
 import json
 import os
+import signal
 import sys
 
 import numpy as np
 from risouav_planner.errors import RisouavError
 
 from risouav_bridge.mission import runner
-from risouav_bridge.mission.runner import MissionError, run_mission
+from risouav_bridge.mission.runner import MissionError, run_mission, StopRequest
 
 
 def add_arguments(parser):
@@ -34,24 +35,57 @@ def add_arguments(parser):
                         help='fault proxy: added latency, s')
     parser.add_argument('--link-jitter', type=float, default=0.0,
                         help='fault proxy: latency jitter, +- s')
+    parser.add_argument('--link-cut-at', type=float, default=None,
+                        help='cut the MAVLink link (fault proxy) S s after the ambulance starts')
+    parser.add_argument('--link-cut-for', type=float, default=3.0,
+                        help='length of the --link-cut-at cut, s')
+    parser.add_argument('--kill-node', default='',
+                        help='SIGKILL this process of the graph at --kill-at (fault injection)')
+    parser.add_argument('--kill-at', type=float, default=None,
+                        help='s after the ambulance starts, for --kill-node')
+    parser.add_argument('--dead-node-land-after', type=float, default=20.0,
+                        help='hold and land when a critical process is dead (not respawned) '
+                             'this long, s')
+    parser.add_argument('--no-land', action='store_true',
+                        help='stop after the route without landing (the report says '
+                             'landed: false); for fault benchmarks')
     parser.add_argument('--connection', default='',
                         help='MAVLink URL of the bridge (default udpin:127.0.0.1:PORT); e.g. '
                              'udpin:0.0.0.0:14540 for a vehicle on another host')
     parser.add_argument('--external-vehicle', action='store_true',
                         help='do not start risouav_sim: fly a vehicle started elsewhere')
+    signing = parser.add_mutually_exclusive_group()
+    signing.add_argument('--signing-key', metavar='FILE', default='',
+                         help='MAVLink 2 signing key shared with the vehicle (32 bytes or 64 hex '
+                              'chars, mode 0600, your own); default: a fresh key per mission '
+                              'in DIR')
+    signing.add_argument('--no-signing', action='store_true',
+                         help='fly with MAVLink signing off (mission.json: mavlink_signing '
+                              'false)')
     parser.add_argument('--timeout', type=float, default=600.0, help='mission timeout, s')
     parser.add_argument('--ready-timeout', type=float, default=60.0)
     parser.add_argument('--plan-timeout', type=float, default=120.0)
     parser.add_argument('--takeoff-timeout', type=float, default=120.0)
     parser.add_argument('--land-timeout', type=float, default=120.0)
+    parser.add_argument('--abort-land-timeout', type=float, default=120.0,
+                        help='on a signal or a fault: wait this long for touchdown, s')
     parser.add_argument('--progress-interval', type=float, default=2.0)
     parser.add_argument('--verbose', action='store_true', help='echo every process line')
 
 
 def main(args):
-    """Run the mission; write DIR/mission.json; exit code 0 when the mission completed."""
+    """
+    Run the mission and write DIR/mission.json; return the exit code.
+
+    0 completed, 1 not completed (the reason in mission.json), 128 + N when stopped by
+    signal N (130 SIGINT, 143 SIGTERM, 129 SIGHUP; mission.json says ended_by), 2 when
+    nothing could be started.
+    """
+    stop = StopRequest()
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, stop.request)
     try:
-        report = run_mission(args)
+        report = run_mission(args, stop)
     except (RisouavError, MissionError) as exc:
         print(f'risouav mission: {exc}', file=sys.stderr)
         return 2
@@ -65,8 +99,19 @@ def main(args):
               f"{report['max_speed']['horizontal']:.1f} m/s, tracking error p95 "
               f"{report['tracking_error']['p95']:.2f} m, energy {report['energy']:.1f} "
               f"({report['energy_joules'] / 1000:.1f} kJ)")
+    fs = report.get('failsafe', {})
+    if fs.get('count'):
+        print(f"failsafe: {fs['count']} episodes, {fs['total_s']:.1f} s: " + ', '.join(
+            f"{e['cause']!r} at {e['start']:.1f} s "
+            f"({'resumed' if e['resumed'] else 'not resumed'})" for e in fs['episodes']))
+    if report.get('processes_respawned'):
+        print(f"processes respawned: {report['processes_respawned']}")
+    if not report['completed']:
+        print(f"not completed ({report['ended_by']}): {report.get('not_completed_because')}")
     print(f'wrote {path}')
-    return 0 if report['completed'] else 1
+    if report['completed']:
+        return 0
+    return stop.code if report['ended_by'] == stop.signal and stop.code else 1
 
 
 def _json_default(value):

@@ -3,8 +3,51 @@ mavlink_bridge: the link between the ROS graph and a PX4-style autopilot over MA
 
 A thin node around pure cores: `link` (the MAVLink 2 endpoint that counts and drops
 garbage), `px4` (mode words, masks, ENU <-> NED), `telemetry` (what the received messages say
-of the vehicle) and `offboard` (the offboard sequence and setpoint guard). ENU in ROS, NED
-only in the MAVLink messages built here.
+of the vehicle), `offboard` (the offboard sequence and setpoint guard) and `safety` (the
+setpoint safety filter). ENU in ROS, NED only in the MAVLink messages built here.
+
+Fault policy: every fault ends in a safe state the bridge reports honestly on mission_status
+and /diagnostics, and the mission resumes when it can. "Resumes" means: with
+`resume_after_failsafe` (default true) and the mission still running (the failsafe
+interrupted STREAMING .. FOLLOWING), once the link is up and a finite position received after
+the interruption is fresh, straight back to FOLLOWING if the vehicle is still in OFFBOARD and
+armed, else the offboard sequence runs again from where the vehicle is (stream, OFFBOARD,
+arm, no take-off in the air). The rule that tells a link failsafe from a pilot: a vehicle
+that leaves OFFBOARD within 5 s (`fault_window`) of a telemetry silence (no message for 0.5 s)
+or of a gap in the bridge's own setpoint stream (0.5 s: it stalled, or had no fresh position)
+did its offboard-loss failsafe; one that leaves OFFBOARD with a healthy link and stream was
+switched by a pilot or GCS, and is never fought.
+
+=============================  ==========================================  ===================
+fault                          what the vehicle does                       the mission
+=============================  ==========================================  ===================
+link glitch < COM_OF_LOSS_T    stays in OFFBOARD, flies on to the last     goes on
+                               setpoint
+link glitch > COM_OF_LOSS_T,   AUTO.LOITER (PX4 offboard-loss failsafe):   FAILSAFE, resumes
+< link_timeout (3 s)           holds where it was                          when link is back
+link lost (> link_timeout)     AUTO.LOITER; bridge reports link lost       FAILSAFE, resumes
+                                                                           when link is back
+vehicle reboot                 new boot, on the ground or in the air;      sequence re-run
+                               nothing of the old boot is streamed         from the new boot
+estimator NaN / frozen         estimates rejected (counted, warned); no    FAILSAFE, resumes
+(> 0.5 s)                      fresh position: the bridge streams nothing  on fresh estimates
+                               -> AUTO.LOITER after COM_OF_LOSS_T
+planner silent (> 1 s)         held in OFFBOARD at the last safe position  HOLDING, follows
+                                                                           new setpoints
+planner dead                   held, then lands after hold_land_timeout    LANDING -> LANDED
+                               (30 s; 0 = hold until told)                 (no resume)
+bad setpoint (non-finite)      dropped, counted; the last good one stays   goes on
+setpoint outside the fence /   nearest safe point sent, feed-forward       goes on
+band, or within a building's   dropped, counted (setpoints_filtered); no
+clearance                      safe point near: dropped (setpoints_unsafe)
+pilot/GCS mode change          the pilot's mode                            FAILSAFE 'pilot/GCS
+(healthy link)                                                             took over', final
+planner worker exception       tube_planner / receding_horizon report      goes on with the
+                               ERROR, keep the last good tube / plan       last good tube
+non-finite target at the wire  refused, counted (targets_refused)          goes on
+=============================  ==========================================  ===================
+
+With `resume_after_failsafe` false every FAILSAFE is final (restart with ~/start_mission).
 """
 
 import math
@@ -15,13 +58,16 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from risouav_msgs.msg import MavlinkPacket, MissionStatus, Setpoint, VehicleState
-from risouav_planner.ros import Diagnostics, LATCHED_QOS, run_node
+from risouav_msgs.msg import GroundCommand, MavlinkPacket, MissionStatus, Setpoint, VehicleState
+from risouav_planner.auth import CommandVerifier, load_key, Verifier
+from risouav_planner.errors import RisouavError
+from risouav_planner.ros import Diagnostics, LATCHED_QOS, PublisherGuard, run_node
 from risouav_planner.scenario import load_scenario
 from std_srvs.srv import Trigger
 
 from risouav_bridge.mavlink import offboard, px4, telemetry
-from risouav_bridge.mavlink.link import load_signing_key, MavlinkLink
+from risouav_bridge.mavlink.link import MavlinkLink
+from risouav_bridge.mavlink.safety import finite_target, SafetyFilter
 from risouav_bridge.mavlink.telemetry import TelemetryObserver
 
 PARAMETERS = [
@@ -56,10 +102,24 @@ PARAMETERS = [
     ('signing_key_file', '', 'MAVLink 2 signing key file (32 bytes or 64 hex chars); '
      'empty = signing off', True, None),
     ('publish_raw', True, 'publish every MAVLink packet on mavlink/raw', True, None),
-    ('scenario', '', 'scenario directory: when set, the geofence box is the map bounds and the '
-     'altitude band tops out at Z_max', True, None),
+    ('scenario', '', 'scenario directory: when set, the geofence box is the map bounds, the '
+     'altitude band tops out at Z_max, and no target within the clearance of a building is '
+     'sent (the nearest clear point is)', True, None),
+    ('resume_after_failsafe', True, 'after a failsafe caused by the link or the setpoint '
+     'stream (lost link, glitch, reboot, estimator loss), re-engage OFFBOARD and resume the '
+     'mission when the link and fresh positions are back; never after a pilot/GCS mode change',
+     False, None),
+    ('hold_land_timeout', 30.0, 's of planner silence while following before the held vehicle '
+     'lands (0 = hold until told)', False, (0.0, 3600.0)),
+    ('expected_setpoint_publisher', 'receding_horizon', 'the only node whose setpoints are '
+     "taken (relative names are in this node's namespace); empty = anyone's (unprotected)",
+     True, None),
+    ('command_key_file', '', 'HMAC key file (mode 0600) ground stations sign /ground/command '
+     'with; empty = no ground command is taken', True, None),
 ]
-STREAM_WITHOUT_POSITION = 0.5  # s: no setpoint goes out when no position came for longer
+# Parameters that weaken safety: refused while the vehicle flies a mission (issue 14).
+LOCKED_IN_FLIGHT = ('link_timeout', 'setpoint_timeout', 'hold_land_timeout',
+                    'resume_after_failsafe')
 # The offboard step a MissionStatus reports, as the message's state constant.
 STATE_OF_STEP = {
     offboard.IDLE: MissionStatus.IDLE, offboard.WAIT_VEHICLE: MissionStatus.READY,
@@ -85,25 +145,32 @@ class MavlinkBridge(Node):
         self._p = p
         box_min = list(p['geofence_min_xy']) + [p['altitude_min']]
         box_max = list(p['geofence_max_xy']) + [p['altitude_max']]
+        world, clearance = None, 0.0
         if p['scenario']:
             sc = load_scenario(p['scenario'])
             lo, hi = sc.world.bounds
             box_min = [float(lo[0]), float(lo[1]), p['altitude_min']]
             box_max = [float(hi[0]), float(hi[1]), float(sc.limits.z_max)]
+            world, clearance = sc.world, sc.limits.clearance
         if len(box_min) != 3 or len(box_max) != 3:
             raise ValueError('geofence_min_xy and geofence_max_xy take two values [x, y]')
         self._cfg = offboard.Config(
             takeoff_altitude=p['takeoff_altitude'], takeoff_tolerance=p['takeoff_tolerance'],
             ack_timeout=p['command_timeout'], max_attempts=p['command_attempts'],
-            setpoint_timeout=p['setpoint_timeout'], box_min=box_min, box_max=box_max)
-        self._seq = offboard.OffboardSequence(self._cfg)
+            setpoint_timeout=p['setpoint_timeout'], box_min=box_min, box_max=box_max,
+            resume_after_failsafe=p['resume_after_failsafe'],
+            hold_land_timeout=p['hold_land_timeout'])
+        self._seq = offboard.OffboardSequence(
+            self._cfg, SafetyFilter(box_min, box_max, world, clearance))
         self._telemetry = TelemetryObserver(p['target_system'], p['target_component'])
         self._vehicle = self._telemetry.vehicle
         self._lock = threading.RLock()
-        self._counters = {'link_losses': 0, 'handler_errors': 0, 'raw_not_published': 0}
+        self._counters = {'link_losses': 0, 'handler_errors': 0, 'raw_not_published': 0,
+                          'targets_refused': 0}
         self._t0 = time.monotonic()
         self._started = False
         self._last_status = None
+        self._transitions_published = 0
 
         self._raw_pub = self.create_publisher(MavlinkPacket, 'mavlink/raw', 100) \
             if p['publish_raw'] else None
@@ -112,15 +179,21 @@ class MavlinkBridge(Node):
                                                qos_profile_sensor_data)
         self._status_pub = self.create_publisher(MissionStatus, 'mission_status', LATCHED_QOS)
         self._diag = Diagnostics(self)
-        self.create_subscription(Setpoint, 'setpoint', self._on_setpoint, 10)
+        self._setpoint_guard = PublisherGuard(self, Setpoint, 'setpoint', self._on_setpoint, 10,
+                                              p['expected_setpoint_publisher'])
+        self._commands = None
+        if p['command_key_file']:
+            self._commands = CommandVerifier(Verifier([load_key(p['command_key_file'])]))
+            self.create_subscription(GroundCommand, '/ground/command', self._on_ground_command,
+                                     10)
         self.create_service(Trigger, '~/start_mission', self._srv(self._seq.start))
         self.create_service(Trigger, '~/hold', self._srv(self._seq.hold))
         self.create_service(Trigger, '~/land', self._srv(self._seq.land))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        key = load_signing_key(p['signing_key_file']) if p['signing_key_file'] else None
         self._link = MavlinkLink(
-            p['connection'], p['source_system'], p['source_component'], signing_key=key,
+            p['connection'], p['source_system'], p['source_component'],
+            signing_key_file=p['signing_key_file'] or None,
             peer_filter=lambda m: m.get_srcSystem() == p['target_system'],
             on_packet=self._on_packet if self._raw_pub is not None else None)
         self._running = True
@@ -131,21 +204,37 @@ class MavlinkBridge(Node):
         self.create_timer(1.0, self._on_diagnostics)
         self.get_logger().info(
             f"MAVLink on {p['connection']} (port {self._link.local_port}), setpoints at "
-            f"{p['setpoint_rate']:.0f} Hz, signing {'on' if key else 'off'}")
+            f"{p['setpoint_rate']:.0f} Hz, signing {'on' if self._link.signing else 'off'}")
 
     # ---- parameters and services -----------------------------------------------------------
 
     def _on_set_parameters(self, params):
+        flying = self._seq.step in offboard.RUNNING + offboard.FLYING + (offboard.LANDING,)
         for prm in params:
+            if flying and prm.name in LOCKED_IN_FLIGHT and prm.value != self._p.get(prm.name):
+                return SetParametersResult(
+                    successful=False, reason=f'{prm.name} cannot change while flying '
+                    f'({self._seq.step}): it is a safety limit of the mission in progress')
             if prm.name in ('link_timeout', 'setpoint_timeout', 'takeoff_altitude',
                             'takeoff_tolerance'):
                 if not (isinstance(prm.value, float) and math.isfinite(prm.value)
                         and prm.value > 0):
                     return SetParametersResult(successful=False, reason=f'{prm.name} must be > 0')
-        for prm in params:
-            if prm.name in ('setpoint_timeout', 'takeoff_altitude', 'takeoff_tolerance'):
-                setattr(self._cfg, prm.name, float(prm.value))
-            self._p[prm.name] = prm.value
+            if prm.name == 'hold_land_timeout' and not (
+                    isinstance(prm.value, float) and math.isfinite(prm.value) and prm.value >= 0):
+                return SetParametersResult(successful=False,
+                                           reason='hold_land_timeout must be >= 0 (0: never)')
+            if prm.name == 'resume_after_failsafe' and not isinstance(prm.value, bool):
+                return SetParametersResult(successful=False,
+                                           reason='resume_after_failsafe must be a bool')
+        with self._lock:
+            for prm in params:
+                if prm.name in ('setpoint_timeout', 'takeoff_altitude', 'takeoff_tolerance',
+                                'hold_land_timeout'):
+                    setattr(self._cfg, prm.name, float(prm.value))
+                elif prm.name == 'resume_after_failsafe':
+                    self._cfg.resume_after_failsafe = prm.value
+                self._p[prm.name] = prm.value
         return SetParametersResult(successful=True)
 
     def _srv(self, method):
@@ -168,18 +257,25 @@ class MavlinkBridge(Node):
         except Exception:  # context gone at shutdown: the packet is not recorded, no more
             self._counters['raw_not_published'] += 1
 
-    def _send_target(self, target):
+    def _send_target(self, now, target):
+        """Encode and send one setpoint; refuse (count, log) anything non-finite."""
         pos = px4.enu_to_ned(target.position)
         has_vel = target.velocity is not None
         vel = px4.enu_to_ned(target.velocity) if has_vel else (0.0, 0.0, 0.0)
         has_yaw = target.yaw is not None
         yaw = px4.yaw_enu_to_ned(target.yaw) if has_yaw else 0.0
+        if not finite_target(pos, vel, yaw):  # the last line: nothing non-finite on the wire
+            self._counters['targets_refused'] += 1
+            self.get_logger().error(f'refused to send a non-finite target {list(pos)}',
+                                    throttle_duration_sec=5.0)
+            return
         mask = px4.position_target_mask(has_vel, has_yaw)
         boot = int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
         self._link.send(self._link.mav.set_position_target_local_ned_encode(
             boot, self._p['target_system'], self._p['target_component'],
             px4.MAV_FRAME_LOCAL_NED, mask, float(pos[0]), float(pos[1]), float(pos[2]),
             float(vel[0]), float(vel[1]), float(vel[2]), 0.0, 0.0, 0.0, yaw, 0.0))
+        self._seq.on_streamed(now)
 
     def _send_command(self, command, params):
         self._link.send(self._link.mav.command_long_encode(
@@ -214,9 +310,7 @@ class MavlinkBridge(Node):
 
     def _tick(self, now):
         v = self._vehicle
-        timeout = self._p['link_timeout']
-        alive = now - v.heartbeat_time < timeout or \
-            now - self._telemetry.rx_time < min(1.0, timeout)
+        alive = self._telemetry.link_alive(now, self._p['link_timeout'])
         lost = v.connected and not alive
         if lost:
             v.connected = False
@@ -228,15 +322,12 @@ class MavlinkBridge(Node):
             self._seq.start(now, v)
         for command, params in self._seq.update(now, v):
             self._send_command(command, params)
-        if self._seq.target is not None and self._hears_vehicle(now):
-            self._send_target(self._seq.target)
+        target = self._seq.stream_target(now, v)  # None without a fresh position
+        if target is not None:
+            self._send_target(now, target)
         self._publish_status()
         if lost:
             self._on_diagnostics()  # link_alive false and the diagnostic now, not in 1 s
-
-    def _hears_vehicle(self, now):
-        """Stream only while positions arrive: nothing blind, nothing to a vehicle just back."""
-        return now - self._vehicle.position_time < STREAM_WITHOUT_POSITION
 
     # ---- ROS in ----------------------------------------------------------------------------
 
@@ -244,15 +335,17 @@ class MavlinkBridge(Node):
         now = time.monotonic()
         vel = [msg.velocity.x, msg.velocity.y, msg.velocity.z]
         with self._lock:
-            ok = self._seq.on_setpoint(now, [msg.position.x, msg.position.y, msg.position.z],
-                                       vel, msg.yaw)
+            pos = [msg.position.x, msg.position.y, msg.position.z]
+            ok = self._seq.on_setpoint(now, pos, vel, msg.yaw)
             if not ok:
-                self.get_logger().warn('dropped a non-finite setpoint', throttle_duration_sec=5.0)
+                self.get_logger().warn(f'dropped setpoint {pos}: non-finite, or no safe point '
+                                       'near it', throttle_duration_sec=5.0)
                 return
             if self._seq.step == offboard.FOLLOWING:
                 self._seq.update(now, self._vehicle)
-                if self._seq.target is self._seq.setpoint and self._hears_vehicle(now):
-                    self._send_target(self._seq.target)  # on the wire now, not at the next tick
+                target = self._seq.stream_target(now, self._vehicle)
+                if target is not None and target is self._seq.setpoint:
+                    self._send_target(now, target)  # on the wire now, not at the next tick
 
     # ---- MAVLink in ------------------------------------------------------------------------
 
@@ -323,7 +416,32 @@ class MavlinkBridge(Node):
             pose.pose.orientation.w = math.cos(v.yaw / 2.0)
             self._pose_pub.publish(pose)
 
+    def _on_ground_command(self, msg):
+        """Run a ground station's command only when its signature verifies (issue 14)."""
+        try:
+            command = self._commands.check(msg, time.time_ns())
+        except RisouavError as exc:
+            self.get_logger().error(f'ground command refused: {exc}')
+            self._diag.report('error', f'ground command refused: {exc}',
+                              **self._commands.verifier.counters)
+            return
+        method = {GroundCommand.START: self._seq.start, GroundCommand.HOLD: self._seq.hold,
+                  GroundCommand.LAND: self._seq.land}[command]
+        with self._lock:
+            ok, text = method(time.monotonic(), self._vehicle)
+        self.get_logger().info(f'ground {command}: {text}')
+        self._publish_status(force=True)
+
     def _publish_status(self, force=False):
+        # every step taken since the last status (a FAILSAFE resumed within one tick too)
+        new = self._seq.transitions[self._transitions_published:]
+        self._transitions_published = len(self._seq.transitions)
+        for _, step, message in new[:-1]:
+            msg = MissionStatus(state=STATE_OF_STEP[step], state_name=step,
+                                node=self.get_fully_qualified_name(), message=message)
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self._status_pub.publish(msg)
+            self.get_logger().info(f'mission {step}: {message}')
         shown, step, message = self._seq.status
         state = STATE_OF_STEP[shown]
         key = (state, step, message)
@@ -343,15 +461,23 @@ class MavlinkBridge(Node):
             if not v.connected:
                 self._publish_state()
             values = dict(self._link.counters(), **self._seq.counters,
-                          **self._telemetry.counters, **self._counters)
+                          **self._telemetry.counters, **self._counters,
+                          **{f'setpoints_{k}': n for k, n in
+                             self._setpoint_guard.counters.items()})
+            if self._commands is not None:
+                values.update({f'commands_{k}': n for k, n in
+                               self._commands.verifier.counters.items()})
             values.update(step=self._seq.step, mode=px4.mode_name(v.custom_mode),
                           armed=v.armed, peer=self._link.peer)
             self._publish_status(force=True)
         level = 'ok' if v.connected else 'warn'
         if self._seq.step in (offboard.ERROR, offboard.FAILSAFE):
             level = 'error'
+        filtered = values['setpoints_filtered'] + values['targets_filtered']
         self._diag.report(level, f'link {"alive" if v.connected else "lost"}, '
-                          f'{self._seq.step}: {self._seq.message}', **values)
+                          f'{self._seq.step}: {self._seq.message}' +
+                          (f' ({filtered} targets moved to safety)' if filtered else ''),
+                          **values)
 
     def destroy_node(self):
         """Stop the threads and close the link before the node goes."""

@@ -7,7 +7,17 @@ to OFFBOARD with DO_SET_MODE param2 = 6, arm, take off to the planned altitude, 
 planner's setpoints; hold and land on request. A mission interrupted by a lost link or a vehicle
 reboot resumes when the vehicle is heard again: straight back to FOLLOWING if it is still in
 OFFBOARD and armed, else the sequence runs again from the vehicle's new position (streaming it,
-OFFBOARD, arming, and a take-off only if the vehicle is on the ground). Every command is
+OFFBOARD, arming, and a take-off only if the vehicle is on the ground).
+
+Who made the vehicle leave OFFBOARD decides whether the mission resumes. The sequence notes
+every interruption it sees: a telemetry silence (no message of the vehicle for
+`link_silence`) and a gap in its own setpoint stream (nothing streamed for `stream_gap` while
+a target was due: the bridge stalled, or it had no fresh position to stream). A vehicle that
+leaves OFFBOARD within `fault_window` of an interruption did its offboard-loss failsafe: with
+`resume_after_failsafe` the sequence re-engages OFFBOARD once the link and a fresh position
+(received after the interruption) are back. A vehicle that leaves OFFBOARD with a healthy link
+and a steady stream was switched by a pilot or ground station: that is reported as
+'pilot/GCS took over' and never fought. Every command is
 confirmed twice, by its COMMAND_ACK and by a HEARTBEAT received after the ACK that shows the
 new state (PX4 ACKs some requests it then ignores), and retried with exponential backoff.
 The caller feeds time, vehicle observations, ACKs and setpoints in, and sends the commands
@@ -18,7 +28,7 @@ import math
 
 import numpy as np
 
-from risouav_bridge.mavlink import px4
+from risouav_bridge.mavlink import px4, safety
 
 IDLE = 'IDLE'
 WAIT_VEHICLE = 'WAIT_VEHICLE'
@@ -48,8 +58,9 @@ class Vehicle:
         self.landed_state = px4.MAV_LANDED_STATE_UNDEFINED
         self.position = None
         self.yaw = 0.0
-        self.position_time = -math.inf  # when `position` was last reported
+        self.position_time = -math.inf  # when a finite, fresh `position` was last reported
         self.link_up_time = -math.inf  # when a HEARTBEAT last (re)established the link
+        self.rx_time = -math.inf  # when any message of the vehicle was last received
 
 
 class StreamTarget:
@@ -66,7 +77,9 @@ class Config:
 
     def __init__(self, takeoff_altitude=10.0, takeoff_tolerance=0.5, stream_warmup=1.2,
                  ack_timeout=0.5, confirm_timeout=1.5, backoff=2.0, max_attempts=5,
-                 setpoint_timeout=1.0, box_min=(-1e4, -1e4, 1.0), box_max=(1e4, 1e4, 120.0)):
+                 setpoint_timeout=1.0, box_min=(-1e4, -1e4, 1.0), box_max=(1e4, 1e4, 120.0),
+                 resume_after_failsafe=True, hold_land_timeout=30.0, position_timeout=0.5,
+                 link_silence=0.5, stream_gap=0.5, fault_window=5.0):
         self.takeoff_altitude = float(takeoff_altitude)
         self.takeoff_tolerance = float(takeoff_tolerance)
         self.stream_warmup = float(stream_warmup)
@@ -77,6 +90,14 @@ class Config:
         self.setpoint_timeout = float(setpoint_timeout)
         self.box_min = np.asarray(box_min, dtype=float)
         self.box_max = np.asarray(box_max, dtype=float)
+        self.resume_after_failsafe = bool(resume_after_failsafe)
+        self.hold_land_timeout = float(hold_land_timeout)  # s stale before landing; 0: never
+        self.position_timeout = float(position_timeout)  # s: an older position is not fresh
+        self.link_silence = float(link_silence)  # s without any vehicle message: interruption
+        self.stream_gap = float(stream_gap)  # s without streaming a due target: interruption
+        self.fault_window = float(fault_window)  # s: leaving OFFBOARD this soon after one
+        if not self.hold_land_timeout >= 0:
+            raise ValueError(f'hold_land_timeout must be >= 0 (0: never), got {hold_land_timeout}')
         if self.box_min.shape != (3,) or self.box_max.shape != (3,) or \
                 np.any(self.box_min > self.box_max):
             raise ValueError(f'geofence: need box_min <= box_max (3 values each), got '
@@ -159,14 +180,18 @@ class OffboardSequence:
     """
     The offboard sequence with its setpoint guard.
 
-    Setpoints (ENU) go through `on_setpoint`: non-finite ones are dropped and counted,
-    the rest are clamped into the geofence box (counted). While FOLLOWING, a setpoint older
-    than `setpoint_timeout` is never replayed: the vehicle is held at the last safe position
-    (where it was when the planner fell silent, clamped into the geofence).
+    Setpoints (ENU) go through `on_setpoint`: non-finite ones are dropped and counted, the
+    rest go through the safety filter (safety.SafetyFilter: moved into the geofence box and
+    out of every building's clearance, counted; the bridge's own hold and take-off targets
+    too). While FOLLOWING, a setpoint older than `setpoint_timeout` is never replayed: the
+    vehicle is held at the last safe position (where it was when the planner fell silent),
+    and lands after `hold_land_timeout` of silence. Only a finite, fresh position becomes a
+    hold target; without one the previous hold stays, or nothing is streamed.
     """
 
-    def __init__(self, config=None):
+    def __init__(self, config=None, safety_filter=None):
         self.cfg = config or Config()
+        self.safety = safety_filter or safety.SafetyFilter(self.cfg.box_min, self.cfg.box_max)
         self.step = IDLE
         self.message = 'idle'
         self.target = None
@@ -179,11 +204,17 @@ class OffboardSequence:
         self.setpoint_time = -math.inf
         self.first_setpoint_z = None
         self.stale = False
+        self.stale_since = None
+        self.fault_time = -math.inf  # the last link or stream interruption seen
+        self.fault_why = ''
+        self.streamed_time = -math.inf  # the last target the caller streamed (on_streamed)
         self.resume = False  # a mission interrupted by a lost link, resumed when it returns
         self.failsafe_from = None  # the step a FAILSAFE interrupted
         self.airborne = False  # the sequence began with the vehicle in the air
         self.counters = {'setpoints': 0, 'setpoints_invalid': 0, 'setpoints_clamped': 0,
-                         'setpoints_stale': 0, 'commands_sent': 0}
+                         'setpoints_stale': 0, 'commands_sent': 0, 'setpoints_filtered': 0,
+                         'setpoints_unsafe': 0, 'targets_filtered': 0, 'interruptions': 0,
+                         'resumes': 0, 'takeovers': 0, 'hold_landings': 0}
         self.transitions = []
 
     # ---- requests --------------------------------------------------------------------------
@@ -196,12 +227,21 @@ class OffboardSequence:
         self.tracker = None
         self.transitions.append((now, step, message))
 
-    def _capture_hold(self, vehicle):
-        if vehicle.position is None:
-            return False
-        self.hold_position = self._clamp(vehicle.position)[0]
-        self.hold_yaw = vehicle.yaw
-        return True
+    def position_fresh(self, now, vehicle):
+        """Say whether the vehicle's position is finite and newer than position_timeout."""
+        return vehicle.position is not None and \
+            now - vehicle.position_time < self.cfg.position_timeout and \
+            bool(np.all(np.isfinite(vehicle.position)))
+
+    def _capture_hold(self, now, vehicle):
+        """Hold where the vehicle is (made safe); without a fresh position keep the old hold."""
+        if self.position_fresh(now, vehicle):
+            safe, why = self.safety.apply(vehicle.position)
+            if safe is not None:
+                self.counters['targets_filtered'] += why is not None
+                self.hold_position = safe
+                self.hold_yaw = vehicle.yaw if math.isfinite(vehicle.yaw) else self.hold_yaw
+        return self.hold_position is not None
 
     def start(self, now, vehicle):
         """Request the start sequence; returns (accepted, message)."""
@@ -210,14 +250,14 @@ class OffboardSequence:
         if self.step == HOLDING and self.target is not None:
             self._goto(FOLLOWING, now, 'resumed following setpoints')
             return True, self.message
-        if not vehicle.connected or vehicle.position is None:
+        if not vehicle.connected or not self.position_fresh(now, vehicle):
             self._goto(WAIT_VEHICLE, now, 'waiting for the vehicle')
             return True, self.message
         self._begin(now, vehicle)
         return True, self.message
 
     def _begin(self, now, vehicle, why=''):
-        self._capture_hold(vehicle)
+        self._capture_hold(now, vehicle)
         self.takeoff_z = None
         # resumed in flight: no take-off after arming (decided now: a vehicle armed on the
         # ground lifts off towards the streamed position before its arming is confirmed)
@@ -227,7 +267,7 @@ class OffboardSequence:
 
     def hold(self, now, vehicle):
         """Hold position: by streaming it while in OFFBOARD, else by AUTO.LOITER."""
-        if not vehicle.connected or not self._capture_hold(vehicle):
+        if not vehicle.connected or not self._capture_hold(now, vehicle):
             return False, 'no vehicle'
         if self.step in FLYING and vehicle.custom_mode == px4.OFFBOARD:
             self._goto(HOLDING, now, 'holding position (offboard)')
@@ -244,7 +284,7 @@ class OffboardSequence:
         """Land where the vehicle is (MAV_CMD_NAV_LAND), then wait for touchdown and disarm."""
         if not vehicle.connected:
             return False, 'no vehicle'
-        self._capture_hold(vehicle)
+        self._capture_hold(now, vehicle)
         self._goto(LANDING, now, 'landing')
         self.tracker = CommandTracker('LAND', px4.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan),
                                       lambda v: v.custom_mode == px4.AUTO_LAND, self.cfg)
@@ -257,11 +297,8 @@ class OffboardSequence:
 
     # ---- setpoints -------------------------------------------------------------------------
 
-    def _clamp(self, position):
-        return px4.clamp_to_geofence(position, self.cfg.box_min, self.cfg.box_max)
-
     def on_setpoint(self, now, position, velocity=None, yaw=None):
-        """Accept a planner setpoint (ENU); returns False if dropped as invalid."""
+        """Accept a planner setpoint (ENU); False if dropped (non-finite, or no safe point)."""
         position = np.asarray(position, dtype=float)
         if position.shape != (3,) or not np.all(np.isfinite(position)):
             self.counters['setpoints_invalid'] += 1
@@ -273,30 +310,69 @@ class OffboardSequence:
                 return False
         if yaw is not None and not math.isfinite(yaw):
             yaw = None
-        clamped, moved = self._clamp(position)
-        if moved:
-            self.counters['setpoints_clamped'] += 1
-            velocity = None  # a feed-forward towards outside the fence is dropped
+        safe, why = self.safety.apply(position)
+        if safe is None:
+            self.counters['setpoints_unsafe'] += 1
+            return False
+        if why is not None:
+            self.counters['setpoints_filtered'] += 1
+            self.counters['setpoints_clamped'] += why == safety.FENCE
+            velocity = None  # a feed-forward towards the unsafe point is dropped
         self.counters['setpoints'] += 1
-        self.setpoint = StreamTarget(clamped, velocity, yaw)
+        self.setpoint = StreamTarget(safe, velocity, yaw)
         self.setpoint_time = now
         if self.first_setpoint_z is None:
-            self.first_setpoint_z = float(clamped[2])
+            self.first_setpoint_z = float(safe[2])
         return True
+
+    # ---- interruptions ---------------------------------------------------------------------
+
+    def on_streamed(self, now):
+        """Record that the caller put `target` on the wire at now."""
+        self.streamed_time = now
+
+    def note_interruption(self, now, why):
+        """Record a link or stream interruption (a failsafe soon after it is the link's)."""
+        if now - self.fault_time > self.cfg.link_silence:  # a new one: its first sign is why
+            self.counters['interruptions'] += 1
+            self.fault_why = why
+        self.fault_time = now
+
+    def _watch_stream(self, now, vehicle):
+        if vehicle.connected and now - vehicle.rx_time > self.cfg.link_silence:
+            self.note_interruption(now, f'a telemetry silence of {now - vehicle.rx_time:.1f} s')
+        if self.target is None:
+            self.streamed_time = -math.inf   # nothing was due: no gap to see
+        elif math.isfinite(self.streamed_time) and \
+                now - self.streamed_time > self.cfg.stream_gap:
+            self.note_interruption(now, 'a setpoint stream gap of '
+                                        f'{now - self.streamed_time:.1f} s')
+
+    def stream_target(self, now, vehicle):
+        """Return the target to stream now: None without a fresh position (nothing blind)."""
+        return self.target if self.position_fresh(now, vehicle) else None
 
     # ---- the machine -----------------------------------------------------------------------
 
     def _watch(self, now, vehicle):
         """Abort conditions common to the flying steps; True if the step was left."""
         if not vehicle.connected:
-            resume = self.step in RUNNING
+            resume = self.step in RUNNING and self.cfg.resume_after_failsafe
             self._failsafe(now, 'link to the vehicle lost' +
                            (': resuming when it returns' if resume else ''), resume)
             return True
         if self.step in FLYING + (ARMING,) and vehicle.custom_mode != px4.OFFBOARD and \
                 not (self.step == HOLDING and self.target is None):
-            self._failsafe(now, 'vehicle left OFFBOARD for '
-                           f'{px4.mode_name(vehicle.custom_mode)}')
+            mode = px4.mode_name(vehicle.custom_mode)
+            if now - self.fault_time <= self.cfg.fault_window:
+                resume = self.step in RUNNING and self.cfg.resume_after_failsafe
+                self._failsafe(now, f'vehicle left OFFBOARD for {mode} after {self.fault_why}' +
+                               (': resuming when the link and fresh positions are back'
+                                if resume else ''), resume)
+            else:
+                self.counters['takeovers'] += 1
+                self._failsafe(now, f'pilot/GCS took over: vehicle left OFFBOARD for {mode} '
+                               'with a healthy link and stream')
             return True
         if self.step in FLYING and not vehicle.armed and \
                 not (self.step == HOLDING and self.target is None):
@@ -320,6 +396,11 @@ class OffboardSequence:
         """
         caused = self.step == FAILSAFE and self.failsafe_from in RUNNING and \
             now - self.step_time < 2.0
+        if not self.cfg.resume_after_failsafe:
+            if self.step in RUNNING or caused:
+                self.target = None
+                self._failsafe(now, 'vehicle rebooted: not resuming (resume_after_failsafe off)')
+            return False
         if self.step in RUNNING or self.resume or caused:
             self.target = None
             self._begin(now, vehicle, 'vehicle rebooted: re-running the offboard sequence')
@@ -327,6 +408,7 @@ class OffboardSequence:
         return False
 
     def _resume(self, now, vehicle):
+        self.counters['resumes'] += 1
         if vehicle.custom_mode == px4.OFFBOARD and vehicle.armed:
             self._goto(FOLLOWING, now, 'link back, still in OFFBOARD: following setpoints')
             self.stale = False
@@ -348,26 +430,29 @@ class OffboardSequence:
 
     def update(self, now, vehicle):
         """Advance the sequence; returns the commands to send as (command, params7) pairs."""
+        self._watch_stream(now, vehicle)
         step = self.step
         out = []
         if step == FAILSAFE and self.resume and vehicle.connected and \
-                vehicle.position_time > vehicle.link_up_time:  # heard again, a fresh position
-            self._resume(now, vehicle)
+                self.position_fresh(now, vehicle) and \
+                vehicle.position_time > max(vehicle.link_up_time, self.fault_time):
+            self._resume(now, vehicle)  # heard again, with a position newer than the fault
             step = self.step
         if step in (IDLE, LANDED, FAILSAFE, ERROR):
             self.target = None
             return out
         if step == WAIT_VEHICLE:
             self.target = None
-            if vehicle.connected and vehicle.position is not None:
+            if vehicle.connected and self.position_fresh(now, vehicle):
                 self._begin(now, vehicle)
             return out
         if step != LANDING and self._watch(now, vehicle):
             self.target = None
             return out
         if step == STREAMING:
-            self.target = StreamTarget(self.hold_position, None, self.hold_yaw)
-            if now - self.step_time > self.cfg.stream_warmup:
+            self.target = None if self.hold_position is None else \
+                StreamTarget(self.hold_position, None, self.hold_yaw)
+            if self.target is not None and now - self.step_time > self.cfg.stream_warmup:
                 if vehicle.custom_mode == px4.OFFBOARD:
                     self._goto(ARMING, now, 'arming')
                 else:
@@ -408,7 +493,10 @@ class OffboardSequence:
             return
         z = self.first_setpoint_z if self.first_setpoint_z is not None \
             else self.cfg.takeoff_altitude
-        target = self._clamp(np.array([self.hold_position[0], self.hold_position[1], z]))[0]
+        target, why = self.safety.apply([self.hold_position[0], self.hold_position[1], z])
+        if target is None:  # nowhere safe above the vehicle: stay at the hold position
+            target = self.hold_position
+        self.counters['targets_filtered'] += why is not None
         self.takeoff_z = float(target[2])
         self.target = StreamTarget(target, None, self.hold_yaw)
         self._goto(TAKEOFF, now, f'taking off to {self.takeoff_z:.1f} m')
@@ -422,13 +510,23 @@ class OffboardSequence:
                 self.message = 'following setpoints'
             self.target = self.setpoint
             return
+        timeout = self.cfg.hold_land_timeout
         if not self.stale:
             self.stale = True
+            self.stale_since = now
             self.counters['setpoints_stale'] += 1
-            self._capture_hold(vehicle)
+            self._capture_hold(now, vehicle)
             self.message = ('no setpoint yet: holding' if self.setpoint is None else
-                            'setpoints stale: holding the last safe position')
-            self.target = StreamTarget(self.hold_position, None, self.hold_yaw)
+                            'setpoints stale: holding the last safe position') + \
+                (f', landing after {timeout:.0f} s without setpoints' if timeout > 0 else '')
+            self.target = None if self.hold_position is None else \
+                StreamTarget(self.hold_position, None, self.hold_yaw)
+        elif timeout > 0 and now - self.stale_since >= timeout:
+            self.counters['hold_landings'] += 1
+            self.stale = False
+            self.land(now, vehicle)
+            self.message = f'no setpoint for {now - self.stale_since:.0f} s: landing'
+            self.transitions[-1] = (now, LANDING, self.message)
 
     @property
     def status(self):

@@ -6,9 +6,17 @@ What the autopilot's telemetry says, as a pure observer (no rclpy, no sockets).
 publishes), and returns what the caller must act on: log lines, a reboot, a COMMAND_ACK, a
 TIMESYNC request. It is the bridge node's receive path without the node, so it can be fed
 messages in a unit test.
+
+Only a finite, advancing estimate is a position: a LOCAL_POSITION_NED or ATTITUDE with a
+non-finite field is rejected (counted, warned once per run of them), and a frozen estimate
+(time_boot_ms not advancing, which includes a repeated identical message, or a position that
+stays bit-identical for FROZEN_AFTER while the estimate's own velocity says it moves) updates
+nothing, so `position_time` ages and the sequence treats the position as stale.
 """
 
 import math
+
+import numpy as np
 
 from risouav_bridge.mavlink import px4
 from risouav_bridge.mavlink.offboard import Vehicle
@@ -21,6 +29,8 @@ REBOOT = 'reboot'        # value: None; the vehicle's boot time went back
 ACK = 'ack'              # value: (command, result) of a COMMAND_ACK
 TIMESYNC = 'timesync'    # value: ts1 of a TIMESYNC request to answer
 UNSET = 65535            # what MAVLink puts in an unknown voltage field
+FROZEN_AFTER = 0.5       # s of a bit-identical position while reported moving: frozen
+MOVING = 0.5             # m/s of reported speed that must move the position
 
 
 class TelemetryObserver:
@@ -32,10 +42,12 @@ class TelemetryObserver:
         self.vehicle = vehicle or Vehicle()
         self.velocity = (0.0, 0.0, 0.0)
         self.time_boot = None  # s, the autopilot's clock of the last LOCAL_POSITION_NED
-        self.rx_time = -math.inf  # last message of any kind from the vehicle
+        self._identical_since = None  # time_boot when the position last changed
+        self._bad = set()  # the kinds of estimate in a run of rejected ones (warned once)
         self.battery = (math.nan, math.nan)  # (V, remaining fraction)
         self.energy = math.nan  # J consumed
-        self.counters = {'other_system': 0, 'reboots': 0}
+        self.counters = {'other_system': 0, 'reboots': 0, 'estimates_invalid': 0,
+                         'estimates_frozen': 0, 'attitude_invalid': 0}
         self._handlers = {
             'HEARTBEAT': self._heartbeat, 'LOCAL_POSITION_NED': self._local_position,
             'ATTITUDE': self._attitude, 'EXTENDED_SYS_STATE': self._extended_sys_state,
@@ -43,12 +55,26 @@ class TelemetryObserver:
             'COMMAND_ACK': self._command_ack, 'STATUSTEXT': self._statustext,
             'TIMESYNC': self._timesync}
 
+    @property
+    def rx_time(self):
+        """Monotonic time of the last message of any kind from the vehicle."""
+        return self.vehicle.rx_time
+
+    def link_alive(self, now, timeout):
+        """
+        Say whether the link is alive: HEARTBEATs within timeout, or any message within 1 s.
+
+        A lossy link that drops a few HEARTBEATs is not lost while the rest gets through.
+        """
+        return now - self.vehicle.heartbeat_time < timeout or \
+            now - self.vehicle.rx_time < min(1.0, timeout)
+
     def observe(self, msg, now):
         """Take one message received at monotonic time now; return [(kind, value)] events."""
         if msg.get_srcSystem() != self.target_system:
             self.counters['other_system'] += 1
             return []
-        self.rx_time = now
+        self.vehicle.rx_time = now
         handler = self._handlers.get(msg.get_type())
         return handler(msg, now) if handler is not None else []
 
@@ -70,13 +96,41 @@ class TelemetryObserver:
         v.heartbeat_time = now
         return events
 
+    def _reject(self, kind, counter, text):
+        self.counters[counter] += 1
+        if kind in self._bad:
+            return []
+        self._bad.add(kind)
+        return [(WARN, text)]
+
     def _local_position(self, msg, now):
         v = self.vehicle
-        rebooted = self.time_boot is not None and msg.time_boot_ms / 1000.0 < self.time_boot - 1
-        self.time_boot = msg.time_boot_ms / 1000.0
-        v.position = px4.ned_to_enu([msg.x, msg.y, msg.z])
+        fields = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        if not all(math.isfinite(f) for f in fields):
+            return self._reject('invalid', 'estimates_invalid',
+                                'vehicle position estimate not finite: ignored')
+        t = msg.time_boot_ms / 1000.0
+        rebooted = self.time_boot is not None and t < self.time_boot - 1
+        if self.time_boot is not None and not rebooted and t <= self.time_boot:
+            return self._reject('frozen', 'estimates_frozen',
+                                'vehicle position estimate frozen (time_boot_ms not '
+                                'advancing): ignored')
+        position = px4.ned_to_enu([msg.x, msg.y, msg.z])
+        velocity = px4.ned_to_enu([msg.vx, msg.vy, msg.vz])
+        same = v.position is not None and not rebooted and \
+            bool(np.array_equal(position, v.position))
+        if not same or math.hypot(*velocity) < MOVING:
+            self._identical_since = t
+        elif t - self._identical_since > FROZEN_AFTER:
+            self.time_boot = t
+            return self._reject('frozen', 'estimates_frozen',
+                                'vehicle position estimate frozen (not moving at '
+                                f'{math.hypot(*velocity):.1f} m/s): ignored')
+        self._bad -= {'invalid', 'frozen'}
+        self.time_boot = t
+        v.position = position
         v.position_time = now
-        self.velocity = px4.ned_to_enu([msg.vx, msg.vy, msg.vz])
+        self.velocity = velocity
         events = [(POSITION, None)]
         if rebooted:
             v.landed_state = px4.MAV_LANDED_STATE_UNDEFINED  # the old boot's, until told
@@ -85,6 +139,11 @@ class TelemetryObserver:
         return events
 
     def _attitude(self, msg, now):
+        fields = (msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+        if not all(math.isfinite(f) for f in fields):
+            return self._reject('attitude', 'attitude_invalid',
+                                'vehicle attitude not finite: ignored')
+        self._bad.discard('attitude')
         self.vehicle.yaw = px4.yaw_ned_to_enu(msg.yaw)
         return []
 

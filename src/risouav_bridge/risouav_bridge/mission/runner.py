@@ -7,6 +7,16 @@ pose), starts the ambulance, follows it along its route, lands, shuts the graph 
 order, and writes DIR/mission.json, DIR/track.csv (the flight at 10 Hz from the vehicle's
 telemetry) and the paper's Fig. 6(d) and Fig. 7(b) drawn from the flight. The monitor only
 subscribes to the graph's topics and calls its services: it checks the flight from outside.
+
+Faults end in a safe, honest state. SIGINT, SIGTERM and SIGHUP land a flying vehicle (waiting
+at most --abort-land-timeout s for touchdown; a second signal stops the wait), stop the graph
+and report `ended_by` the signal. A critical process that dies and is not back (respawned)
+within --dead-node-land-after s makes the mission hold and land. A respawned bridge is engaged
+again with start_mission. `completed` is true only if at the route's end the vehicle was in
+OFFBOARD with the bridge FOLLOWING and every FAILSAFE episode of the route (from the bridge's
+mission_status) was resumed; else `not_completed_because` says why. --link-cut-at S
+--link-cut-for D cuts the link at the fault proxy S s after the ambulance was started (the
+runner signals the proxy, SIGUSR1 then SIGUSR2, on its own clock).
 The command line is risouav_bridge.cli.mission.
 """
 
@@ -14,12 +24,17 @@ import csv
 import math
 import os
 import shutil
+import signal
+import sys
 import threading
 import time
+import traceback
 
 import numpy as np
 import rclpy
-from risouav_msgs.msg import AmbulanceState, LinkQuality, Setpoint, TubePath, VehicleState
+from risouav_msgs.msg import (AmbulanceState, LinkQuality, MissionStatus, Setpoint, TubePath,
+                              VehicleState)
+from risouav_planner import auth
 from risouav_planner import energy as energy_model
 from risouav_planner.flight_check import link_samples, motion_maxima, percentile_summary
 from risouav_planner.ros import BackgroundNode, LATCHED_QOS
@@ -27,6 +42,7 @@ from risouav_planner.scenario import load_scenario
 from risouav_planner.stage2 import slot_schedule
 from std_srvs.srv import Trigger
 
+from risouav_bridge.mavlink.signing import mission_key_file
 from risouav_bridge.mission.figures import draw_mission_figures
 from risouav_bridge.run.launcher import free_udp_port, launch_file_path, Launch, LaunchDescription
 
@@ -40,9 +56,12 @@ TRACK_COLUMNS = ['t', 'x', 'y', 'z', 'yaw', 'mt_x', 'mt_y', 'bs', 'los_bsru', 'l
 class MissionMonitor(BackgroundNode):
     """An rclpy node that watches the graph from outside and drives the mission's services."""
 
-    def __init__(self, context, sample_rate=10.0):
+    def __init__(self, context, sample_rate=10.0, stop=None):
         super().__init__(context, 'mission_monitor')
         self.lock = threading.Lock()
+        self.stop = stop or StopRequest()
+        self.status = None  # the bridge's last MissionStatus
+        self.statuses = []  # (monitor time, state, message) at each change of the bridge's
         self.vehicle = None
         self.ambulance = None
         self.link = None
@@ -57,7 +76,15 @@ class MissionMonitor(BackgroundNode):
         n.create_subscription(LinkQuality, 'link_quality', self._set('link'), 10)
         n.create_subscription(Setpoint, 'setpoint', self._set('setpoint'), 50)
         n.create_subscription(TubePath, 'tube_path', self._set('tube'), LATCHED_QOS)
+        n.create_subscription(MissionStatus, 'mission_status', self._on_status, LATCHED_QOS)
         n.create_timer(1.0 / sample_rate, self._sample)
+
+    def _on_status(self, msg):
+        with self.lock:
+            last = self.statuses[-1] if self.statuses else None
+            if last is None or (last[1], last[2]) != (msg.state, msg.message):
+                self.statuses.append((self.now(), msg.state, msg.message))
+            self.status = msg
 
     def _set(self, name):
         def cb(msg):
@@ -108,15 +135,43 @@ class MissionMonitor(BackgroundNode):
         """Wait until predicate(self) holds (under the lock); raise MissionError on timeout."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
+            self.check_stop()
             with self.lock:
                 if predicate(self):
                     return
             time.sleep(0.05)
         raise MissionError(f'timed out after {timeout:.0f} s waiting for {what}')
 
+    def check_stop(self):
+        """Raise MissionAborted once a stop signal came in."""
+        if self.stop.event.is_set():
+            raise MissionAborted(f'stopped by {self.stop.signal}')
+
 
 class MissionError(RuntimeError):
     """The mission could not be completed; the message says at which step."""
+
+
+class MissionAborted(MissionError):
+    """The mission was stopped by a signal."""
+
+
+class StopRequest:
+    """A stop asked for from outside (SIGINT, SIGTERM, SIGHUP): its signal, code and count."""
+
+    def __init__(self):
+        self.signal = None
+        self.code = None
+        self.count = 0
+        self.event = threading.Event()
+
+    def request(self, signum, frame=None):
+        """Signal handler: the first signal ends the mission safely, a second one hurries it."""
+        if self.signal is None:
+            self.signal = signal.Signals(signum).name
+            self.code = 128 + signum  # the shell's convention: 130 SIGINT, 143 SIGTERM
+        self.count += 1
+        self.event.set()
 
 
 def _progress(monitor, scenario, started):
@@ -134,8 +189,16 @@ def _progress(monitor, scenario, started):
           f'SNR {snr} {los}', flush=True)
 
 
-def run_mission(ns):
-    """Run the mission described by parsed arguments ns; return the report dict."""
+def run_mission(ns, stop=None):
+    """
+    Run the mission described by parsed arguments ns; return the report dict.
+
+    Whatever ends the flight (the route's end, a signal in `stop`, a dead node, a timeout, an
+    unexpected exception) the vehicle is landed if it is flying, the graph is shut down in
+    launch's order and every process group is killed; the report says how it ended.
+    Only errors before anything was started (bad scenario, --record exists) raise.
+    """
+    stop = stop or StopRequest()
     scenario = load_scenario(ns.scenario)
     os.makedirs(ns.out, exist_ok=True)
     record = os.path.abspath(ns.record or os.path.join(ns.out, 'mission.mcap'))
@@ -143,6 +206,8 @@ def run_mission(ns):
         shutil.rmtree(record)  # the default recording is part of DIR's outputs: replaced
     elif ns.record and os.path.exists(record):
         raise MissionError(f'--record {ns.record}: already exists (choose a new name)')
+    if ns.kill_node and ns.kill_at is None:
+        raise MissionError('--kill-node needs --kill-at S')
     port = ns.mavlink_port or free_udp_port()
     args = {'scenario': os.path.abspath(ns.scenario), 'mavlink_port': str(port),
             'record': record, 'seed': str(ns.seed), 'late_factor': str(ns.late_factor),
@@ -150,7 +215,19 @@ def run_mission(ns):
             'stop_duration': str(ns.stop_duration), 'speed_noise': str(ns.speed_noise)}
     if ns.connection:
         args['bridge_connection'] = ns.connection
-    if ns.link_loss is not None or ns.link_latency or ns.link_jitter:
+    # MAVLink 2 signing: a fresh key per mission, or the user's; an external vehicle cannot
+    # know a per-mission key, so without --signing-key it flies unsigned (and is told so).
+    signing = not ns.no_signing and (bool(ns.signing_key) or not ns.external_vehicle)
+    if signing:
+        args['signing_key'] = mission_key_file(ns.out, ns.signing_key)
+    elif not ns.no_signing:
+        print('warning: --external-vehicle without --signing-key: MAVLink signing off',
+              flush=True)
+    # Off-board channels (the dispatcher's route, ground commands): HMAC keys of this mission.
+    args.update(route_key_file=_fresh_key(ns.out, 'route.key'),
+                command_key_file=_fresh_key(ns.out, 'command.key'))
+    if ns.link_loss is not None or ns.link_latency or ns.link_jitter or \
+            ns.link_cut_at is not None:
         proxy_port = free_udp_port()
         args.update(fault_proxy='true', proxy_port=str(proxy_port),
                     link_loss=str(ns.link_loss or 0.0), link_latency=str(ns.link_latency),
@@ -169,21 +246,31 @@ def run_mission(ns):
     desc = LaunchDescription(launch_file_path(), args)
     if ns.external_vehicle:
         desc.processes = [p for p in desc.processes if p.name != 'risouav_sim']
+    if ns.kill_node and ns.kill_node not in [p.name for p in desc.processes]:
+        raise MissionError(f'--kill-node {ns.kill_node}: no such process in the mission '
+                           f'({", ".join(p.name for p in desc.processes)})')
     launch = Launch(desc, echo=False, sink=sink)
     context = rclpy.Context()
     rclpy.init(context=context)
     monitor = None
-    report = {'scenario': scenario.name, 'seed': ns.seed, 'completed': False}
+    report = {'scenario': scenario.name, 'seed': ns.seed, 'completed': False,
+              'ended_by': 'route_end', 'landed': False, 'processes_lost': [],
+              'processes_died': [], 'processes_respawned': {}}
+    report['mavlink_signing'] = signing
+    timers = []
     started = time.monotonic()
     try:
         print(f'mission on {scenario.name}: starting {len(desc.processes)} processes '
               f'(log: {log.name})', flush=True)
         launch.start()
-        monitor = MissionMonitor(context)
+        monitor = MissionMonitor(context, stop=stop)
+        deadline = time.monotonic() + ns.ready_timeout
         for name, proc in launch.processes.items():
-            if proc.wait_for_output('ready', ns.ready_timeout) is None:
-                raise MissionError(f'{name} did not become ready (exit code '
-                                   f'{proc.returncode}); see {log.name}')
+            while proc.wait_for_output('ready', 0.5) is None:
+                monitor.check_stop()
+                if proc.returncode is not None or time.monotonic() > deadline:
+                    raise MissionError(f'{name} did not become ready (exit code '
+                                       f'{proc.returncode}); see {log.name}')
         print('graph ready; waiting for the Stage 1 tube path', flush=True)
         monitor.wait(lambda m: m.tube is not None, ns.plan_timeout, 'the tube path')
         print(f'tube path: {len(monitor.tube.spheres)} spheres, energy '
@@ -204,55 +291,248 @@ def run_mission(ns):
         ok, why = monitor.call('/ambulance/start')
         if not ok:
             raise MissionError(f'ambulance did not start: {why}')
+        timers = _schedule_faults(ns, launch, monitor, report)
         print('following the ambulance', flush=True)
-        last = 0.0
-        lost = report.setdefault('processes_lost', [])
-        deadline = time.monotonic() + ns.timeout
-        while True:
-            with monitor.lock:
-                done = monitor.ambulance is not None and monitor.ambulance.finished
-            if done:
-                break
-            dead = [n for n in launch.exited() if n not in NONCRITICAL]
-            if dead:
-                raise MissionError(f'process exited mid-mission: {dead}')
-            for name in launch.exited():
-                if name in NONCRITICAL and name not in lost:
-                    lost.append(name)
-                    print(f'warning: {name} exited (code {launch[name].returncode}); the '
-                          f'mission flies on', flush=True)
-            if time.monotonic() > deadline:
-                raise MissionError('the ambulance did not finish its route in time')
-            if time.monotonic() - last >= ns.progress_interval:
-                _progress(monitor, scenario, started)
-                last = time.monotonic()
-            time.sleep(0.05)
+        _follow_route(ns, launch, monitor, scenario, report, started)
+        with monitor.lock:
+            v, st = monitor.vehicle, monitor.status
+            report['route_end'] = {'mode': v.mode, 'armed': v.armed,
+                                   'bridge': st.state_name if st else ''}
+            flown = v.mode == 'OFFBOARD' and v.armed and st is not None and \
+                st.state == MissionStatus.FOLLOWING
         time.sleep(1.0)
         with monitor.lock:
             monitor.sampling = False
-        print('route finished; landing', flush=True)
-        ok, why = monitor.call('/mavlink_bridge/land')
-        if not ok:
-            raise MissionError(f'land refused: {why}')
-        monitor.wait(lambda m: (m.vehicle.landed_state == VehicleState.LANDED_STATE_ON_GROUND
-                                and not m.vehicle.armed),
-                     ns.land_timeout, 'landing and disarm')
-        report['completed'] = True
-        print('landed and disarmed', flush=True)
+        report['route_flown_in_offboard'] = flown
+        if ns.no_land:
+            print('route finished; --no-land: stopping with the vehicle in the air', flush=True)
+            report['ended_by'] = 'route_end_no_land'
+        else:
+            print('route finished; landing', flush=True)
+            ok, why = monitor.call('/mavlink_bridge/land')
+            if not ok:
+                raise MissionError(f'land refused: {why}')
+            monitor.wait(_on_ground, ns.land_timeout, 'landing and disarm')
+            report['landed'] = True
+            print('landed and disarmed', flush=True)
+    except MissionError as exc:
+        report['not_completed_because'] = str(exc)
+        if isinstance(exc, MissionAborted):
+            report['ended_by'] = stop.signal
+        elif report['ended_by'] == 'route_end':
+            report['ended_by'] = 'error'
+        print(f'risouav mission: {exc}', file=sys.stderr, flush=True)
+        _end_safely(ns, launch, monitor, stop, report)
+    except Exception as exc:  # a bug must not leave the vehicle flying nor the graph running
+        traceback.print_exc()
+        report['ended_by'] = 'exception'
+        report['not_completed_because'] = f'internal error: {exc!r}'
+        _end_safely(ns, launch, monitor, stop, report)
     finally:
-        codes = launch.shutdown()
+        for timer in timers:
+            timer.cancel()
+        try:
+            codes = launch.shutdown()
+        except BaseException:
+            launch.kill()
+            raise
         if monitor is not None:
-            rows, tube = monitor.rows, monitor.tube
+            with monitor.lock:
+                rows, tube = monitor.rows, monitor.tube
+                statuses, t0, t_end = list(monitor.statuses), monitor.t0, monitor.now()
             monitor.destroy()
         else:
-            rows, tube = [], None
+            rows, tube, statuses, t0, t_end = [], None, [], None, 0.0
         context.try_shutdown()
         log.close()
         report['exit_codes'] = codes
+        report['processes_respawned'] = dict(launch.respawns)
         report['record'] = record
         report['runtime_s'] = time.monotonic() - started
+    report['failsafe'] = failsafe_episodes(statuses, t0 if t0 is not None else t_end, t_end,
+                                           report.get('route_end_t'))
+    unresumed = [e for e in report['failsafe']['episodes']
+                 if not e['resumed'] and not e.get('after_route')]
+    if 'not_completed_because' not in report:
+        if not report.get('route_flown_in_offboard'):
+            report['not_completed_because'] = (
+                f"at the route's end the vehicle was in {report['route_end']['mode']} and the "
+                f"bridge in {report['route_end']['bridge']}, not OFFBOARD and FOLLOWING")
+        elif unresumed:
+            report['not_completed_because'] = f"failsafe not resumed: {unresumed[0]['cause']}"
+        else:
+            report['completed'] = True
     report.update(evaluate_flight(scenario, rows, tube, ns.out))
     return report
+
+
+def _fresh_key(out_dir, name):
+    """Write a new private key file DIR/keys/NAME for one mission (the last one replaced)."""
+    keys = os.path.join(os.path.abspath(out_dir), 'keys')
+    os.makedirs(keys, mode=0o700, exist_ok=True)
+    path = os.path.join(keys, name)
+    if os.path.exists(path):
+        os.unlink(path)
+    auth.new_key_file(path)
+    return path
+
+
+def _on_ground(m):
+    return m.vehicle.landed_state == VehicleState.LANDED_STATE_ON_GROUND and not m.vehicle.armed
+
+
+def _schedule_faults(ns, launch, monitor, report):
+    """Timers for --link-cut-at/--link-cut-for and --kill-node/--kill-at, from t0 (now)."""
+    def act(what, fn):
+        def run():
+            fn()
+            with monitor.lock:
+                at = monitor.now() - monitor.t0
+            report.setdefault('faults', []).append({'fault': what, 'at_s': at})
+            print(f'fault injected at {at:.2f} s: {what}', flush=True)
+        return run
+    plan = []
+    if ns.link_cut_at is not None:
+        proxy = launch['fault_proxy']
+        plan.append((ns.link_cut_at, act('link cut', lambda: proxy.signal(signal.SIGUSR1))))
+        plan.append((ns.link_cut_at + ns.link_cut_for,
+                     act('link restored', lambda: proxy.signal(signal.SIGUSR2))))
+    if ns.kill_node:
+        plan.append((ns.kill_at, act(f'SIGKILL {ns.kill_node}',
+                                     lambda: launch[ns.kill_node].signal(signal.SIGKILL))))
+    timers = [threading.Timer(max(0.0, at), fn) for at, fn in plan]
+    for timer in timers:
+        timer.daemon = True
+        timer.start()
+    return timers
+
+
+def _follow_route(ns, launch, monitor, scenario, report, started):
+    """Follow until the ambulance arrives, watching the processes; raise MissionError if not."""
+    last = 0.0
+    lost, died = report['processes_lost'], report['processes_died']
+    dead_since = {}
+    respawns_seen = dict(launch.respawns)
+    bridge_back = False
+    deadline = time.monotonic() + ns.timeout
+    while True:
+        monitor.check_stop()
+        with monitor.lock:
+            done = monitor.ambulance is not None and monitor.ambulance.finished
+            if done:
+                report['route_end_t'] = monitor.now() - monitor.t0
+        if done:
+            return
+        now = time.monotonic()
+        for name, proc in list(launch.processes.items()):
+            if proc.returncode is None:
+                dead_since.pop(name, None)
+                continue
+            if name in NONCRITICAL:
+                if name not in lost:
+                    lost.append(name)
+                    print(f'warning: {name} exited (code {proc.returncode}); the mission '
+                          f'flies on', flush=True)
+                continue
+            if name not in dead_since:
+                dead_since[name] = now
+                with monitor.lock:
+                    at = monitor.now() - monitor.t0
+                died.append({'name': name, 'code': proc.returncode, 'at_s': at})
+                print(f'warning: {name} exited (code {proc.returncode}) at {at:.1f} s'
+                      + ('; waiting for its respawn' if proc.spec.respawn else ''), flush=True)
+            if now - dead_since[name] > ns.dead_node_land_after:
+                report['dead_node'] = name
+                raise MissionError(f'{name} died (exit code {proc.returncode}) and was not '
+                                   f'back within {ns.dead_node_land_after:g} s')
+        if launch.respawns.get('mavlink_bridge', 0) != respawns_seen.get('mavlink_bridge', 0):
+            respawns_seen = dict(launch.respawns)
+            bridge_back = True  # a new bridge: engage it again once it is up
+        if bridge_back and launch['mavlink_bridge'].wait_for_output('ready', 0) is not None:
+            ok, why = monitor.call('/mavlink_bridge/start_mission')
+            print(f'respawned mavlink_bridge: start_mission {"accepted" if ok else "refused"}'
+                  f' ({why})', flush=True)
+            report.setdefault('bridge_reengaged', []).append(ok)
+            bridge_back = not ok
+        if time.monotonic() > deadline:
+            raise MissionError('the ambulance did not finish its route in time')
+        if time.monotonic() - last >= ns.progress_interval:
+            _progress(monitor, scenario, started)
+            last = time.monotonic()
+        time.sleep(0.05)
+
+
+def _end_safely(ns, launch, monitor, stop, report):
+    """Land a flying vehicle (bounded wait; a second signal cuts it short), else just stop."""
+    if monitor is None:
+        return
+    with monitor.lock:
+        v = monitor.vehicle
+    flying = v is not None and v.armed and \
+        v.landed_state != VehicleState.LANDED_STATE_ON_GROUND
+    report['flying_at_end'] = bool(flying)
+    if not flying:
+        report['landed'] = v is not None and not v.armed
+        return
+    bridge = launch.processes.get('mavlink_bridge')
+    if bridge is None or bridge.returncode is not None:
+        report['safe_end'] = 'bridge dead: the vehicle is left to its own offboard-loss failsafe'
+        print(f"risouav mission: {report['safe_end']}", file=sys.stderr, flush=True)
+        return
+    if 'dead_node' in report:
+        ok, why = monitor.call('/mavlink_bridge/hold', timeout=5.0)
+        print(f'holding ({why})', flush=True)
+    print('landing where the vehicle is', flush=True)
+    ok, why = monitor.call('/mavlink_bridge/land', timeout=5.0)
+    report['safe_end'] = f'land {"accepted" if ok else "refused"}: {why}'
+    if not ok:
+        return
+    first = stop.count
+    deadline = time.monotonic() + ns.abort_land_timeout
+    while time.monotonic() < deadline and stop.count <= first:
+        with monitor.lock:
+            if _on_ground(monitor):
+                report['landed'] = True
+                print('landed and disarmed', flush=True)
+                return
+        time.sleep(0.1)
+    report['safe_end'] += ('; a second signal stopped the wait for touchdown'
+                           if stop.count > first else
+                           f'; not on the ground within {ns.abort_land_timeout:g} s')
+
+
+def failsafe_episodes(statuses, t0, t_end, route_end=None):
+    """
+    FAILSAFE episodes from the bridge's mission_status changes [(t, state, message)].
+
+    An episode starts when the state becomes FAILSAFE (cause: its message) and lasts until the
+    bridge is FOLLOWING again (resumed: the re-engagement steps in between count as part of
+    the interruption, as the vehicle did not fly the plan then), or until t_end (not resumed).
+    Times are s from t0 (the ambulance start). Episodes that began after route_end (s, if
+    given) are listed but flagged after_route.
+    """
+    episodes = []
+    current = None
+    for t, state, message in statuses:
+        if state == MissionStatus.FAILSAFE:
+            if current is None:
+                current = {'cause': message, 'start': t - t0, 'end': None, 'resumed': False}
+                episodes.append(current)
+            elif message not in current['cause'].split('; '):
+                current['cause'] += '; ' + message
+        elif state == MissionStatus.FOLLOWING and current is not None:
+            current['end'] = t - t0
+            current['resumed'] = True
+            current = None
+    for e in episodes:
+        if e['end'] is None:
+            e['end'] = t_end - t0
+            e['open'] = True
+        if route_end is not None and e['start'] > route_end:
+            e['after_route'] = True
+    return {'count': len(episodes),
+            'total_s': float(sum(e['end'] - e['start'] for e in episodes)),
+            'episodes': episodes}
 
 
 def evaluate_flight(scenario, rows, tube, out):

@@ -7,8 +7,11 @@ default), `node` (pkg, exec, name, namespace, param [name/value or from: file], 
 substitutions $(var x), $(env X [default]), $(find-pkg-share pkg) and $(find-pkg-prefix pkg).
 Each node runs as its own process; output lines are prefixed with the process name and kept.
 Shutdown follows launch: SIGINT, SIGTERM after 5 s, SIGKILL after 5 s more; exit codes are
-reported. No rclpy import: this is process management only. The command line (`risouav
-launch FILE`) is risouav_bridge.cli.launch.
+reported. `respawn: true` works as in launch_ros: a process that exits is started again after
+`respawn_delay` s (default 0) unless the launch is shutting down; respawns are counted. Every
+process is its own process group, and shutdown SIGKILLs each group at the end, so nothing a
+process started outlives the launch. No rclpy import: this is process management only. The
+command line (`risouav launch FILE`) is risouav_bridge.cli.launch.
 """
 
 import os
@@ -32,7 +35,8 @@ _KNOWN = {
     'arg': {'name', 'default', 'description', 'choices'},
     'node': {'pkg', 'exec', 'name', 'namespace', 'param', 'remap', 'args', 'ros_args',
              'output', 'respawn', 'respawn_delay', 'env', 'launch-prefix', 'if', 'unless'},
-    'executable': {'cmd', 'name', 'cwd', 'env', 'output', 'shell', 'args', 'if', 'unless'},
+    'executable': {'cmd', 'name', 'cwd', 'env', 'output', 'shell', 'args', 'if', 'unless',
+                   'respawn', 'respawn_delay'},
 }
 
 
@@ -142,11 +146,15 @@ class LaunchDescription:
         result = True
         for key, want in (('if', True), ('unless', False)):
             if key in body:
-                text = self.substitute(str(body[key]), where).strip().lower()
-                if text not in ('true', 'false', '1', '0'):
-                    raise RisouavError(f'`{key}` must be true/false, got {text!r}', where)
-                result = result and ((text in ('true', '1')) == want)
+                result = result and self._flag(body[key], key, where) == want
         return result
+
+    def _flag(self, value, key, where):
+        """Read a boolean attribute: true/false/1/0 after substitution, case-insensitive."""
+        text = self.substitute(str(value), where).strip().lower()
+        if text not in ('true', 'false', '1', '0'):
+            raise RisouavError(f'`{key}` must be true/false, got {text!r}', where)
+        return text in ('true', '1')
 
     def _value(self, value, where):
         if isinstance(value, str):
@@ -184,7 +192,19 @@ class LaunchDescription:
         ros += shlex.split(self.substitute(str(body.get('ros_args', '')), where))
         env = {str(e['name']): self.substitute(str(e['value']), where)
                for e in body.get('env', []) or []}
-        return ProcessSpec(name, cmd + ros, env=env)
+        return ProcessSpec(name, cmd + ros, env=env, **self._respawn(body, where))
+
+    def _respawn(self, body, where):
+        """launch_ros's respawn (bool, may be a substitution) and respawn_delay (s >= 0)."""
+        respawn = self._flag(body.get('respawn', 'false'), 'respawn', where)
+        try:
+            delay = float(self.substitute(str(body.get('respawn_delay', 0.0)), where))
+        except ValueError:
+            delay = -1.0
+        if not delay >= 0.0:
+            raise RisouavError(f'`respawn_delay` must be a number >= 0, got '
+                               f'{body.get("respawn_delay")!r}', where)
+        return {'respawn': respawn, 'respawn_delay': delay}
 
     def _executable(self, body, where):
         if 'cmd' not in body:
@@ -195,17 +215,19 @@ class LaunchDescription:
         env = {str(e['name']): self.substitute(str(e['value']), where)
                for e in body.get('env', []) or []}
         cwd = self.substitute(str(body['cwd']), where) if body.get('cwd') else None
-        return ProcessSpec(name, cmd, env=env, cwd=cwd)
+        return ProcessSpec(name, cmd, env=env, cwd=cwd, **self._respawn(body, where))
 
 
 class ProcessSpec:
-    """One process to start: name, argv, extra environment, working directory."""
+    """One process to start: name, argv, extra environment, working directory, respawn."""
 
-    def __init__(self, name, cmd, env=None, cwd=None):
+    def __init__(self, name, cmd, env=None, cwd=None, respawn=False, respawn_delay=0.0):
         self.name = name
         self.cmd = cmd
         self.env = env or {}
         self.cwd = cwd
+        self.respawn = respawn
+        self.respawn_delay = respawn_delay
 
     def __repr__(self):
         return f'ProcessSpec({self.name!r}, {self.cmd!r})'
@@ -290,22 +312,53 @@ class Launch:
         self.echo = echo
         self.sink = sink
         self.processes = {}
+        self.respawns = {}  # name -> times started again by respawn
+        self.shutting_down = False
+        self._lock = threading.RLock()
+        self._exited_at = {}  # name -> monotonic time a respawning process was seen exited
+        self._supervisor = None
 
     def start(self, only=None):
         """Start every process (or those named in `only`), in file order."""
-        for spec in self.description.processes:
-            if only is None or spec.name in only:
-                if spec.name in self.processes:
-                    raise RisouavError(f'two processes named {spec.name!r}',
-                                       self.description.path)
-                self.processes[spec.name] = RunningProcess(spec, self.echo, self.sink)
+        with self._lock:
+            for spec in self.description.processes:
+                if only is None or spec.name in only:
+                    if spec.name in self.processes:
+                        raise RisouavError(f'two processes named {spec.name!r}',
+                                           self.description.path)
+                    self.processes[spec.name] = RunningProcess(spec, self.echo, self.sink)
+        if self._supervisor is None and any(p.spec.respawn for p in self.processes.values()):
+            self._supervisor = threading.Thread(target=self._supervise, daemon=True)
+            self._supervisor.start()
         return self
 
     def restart(self, name):
         """Start a process again (after it exited or was killed)."""
-        spec = self.processes[name].spec
-        self.processes[name] = RunningProcess(spec, self.echo, self.sink)
-        return self.processes[name]
+        with self._lock:
+            spec = self.processes[name].spec
+            self._exited_at.pop(name, None)
+            self.processes[name] = RunningProcess(spec, self.echo, self.sink)
+            return self.processes[name]
+
+    def _supervise(self):
+        """Start respawning processes again respawn_delay s after they exit, as launch does."""
+        while not self.shutting_down:
+            now = time.monotonic()
+            with self._lock:
+                for name, proc in list(self.processes.items()):
+                    if not proc.spec.respawn or proc.returncode is None:
+                        continue
+                    seen = self._exited_at.setdefault(name, now)
+                    if now - seen >= proc.spec.respawn_delay and not self.shutting_down:
+                        line = (f'exited with {proc.returncode}; respawning after '
+                                f'{proc.spec.respawn_delay:g} s')
+                        if self.sink is not None:
+                            self.sink('launcher', f'{name} {line}')
+                        if self.echo:
+                            print(f'[launcher] {name} {line}', flush=True)
+                        self.restart(name)
+                        self.respawns[name] = self.respawns.get(name, 0) + 1
+            time.sleep(0.05)
 
     def __getitem__(self, name):
         return self.processes[name]
@@ -316,6 +369,10 @@ class Launch:
 
     def shutdown(self, sigint_timeout=SIGINT_TIMEOUT, sigterm_timeout=SIGTERM_TIMEOUT):
         """SIGINT all, SIGTERM after sigint_timeout, SIGKILL after sigterm_timeout; codes."""
+        with self._lock:
+            self.shutting_down = True  # no respawn from now on
+        if self._supervisor is not None:
+            self._supervisor.join(2.0)
         running = [p for p in self.processes.values() if p.returncode is None]
         for sig, timeout in ((signal.SIGINT, sigint_timeout),
                              (signal.SIGTERM, sigterm_timeout), (signal.SIGKILL, 5.0)):
@@ -335,6 +392,12 @@ class Launch:
             p.signal(signal.SIGKILL)  # anything the process left behind in its group
             p.join_output()
         return {n: p.returncode for n, p in self.processes.items()}
+
+    def kill(self):
+        """SIGKILL every process group now (the last resort when shutdown itself failed)."""
+        self.shutting_down = True
+        for p in list(self.processes.values()):
+            p.signal(signal.SIGKILL)
 
 
 def parse_launch_arguments(items):

@@ -13,7 +13,7 @@ import sys
 from risouav_planner.errors import RisouavError
 from risouav_planner.scenario import load_scenario
 
-from risouav_bridge.mavlink.link import load_signing_key, MavlinkLink
+from risouav_bridge.mavlink.link import MavlinkLink
 from risouav_bridge.sim.config import SimConfig, sim_limits
 from risouav_bridge.sim.vehicle import SimVehicle
 
@@ -59,7 +59,8 @@ def build_parser():
     p.add_argument('--battery-wh', type=float, default=d.battery_wh,
                    help='battery capacity, Wh')
     p.add_argument('--signing-key-file', default='',
-                   help='MAVLink 2 signing key (32 raw bytes or 64 hex chars); empty: off')
+                   help='MAVLink 2 signing key (32 raw bytes or 64 hex chars, mode 0600, your '
+                        'own); its timestamps are kept in FILE.SYS-1.timestamps; empty: off')
     p.add_argument('--duration', type=float, default=None, help='stop after this sim time, s')
     p.add_argument('--scenario', default='',
                    help='scenario directory: start on the ground under its UAV start pose, with '
@@ -109,14 +110,15 @@ def main(argv=None):
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
-        link = MavlinkLink(args.connection, args.system_id, 1, signing_key=key)
+        link = MavlinkLink(args.connection, args.system_id, 1,
+                           signing_key_file=args.signing_key_file or None)
         sim = SimVehicle(link, config_from_args(args), log=lambda s: print(s, flush=True))
     except (ValueError, OSError, ImportError) as exc:
         print(f'risouav_sim: {exc}', file=sys.stderr, flush=True)
         return 2
     print(f'risouav_sim ready: {args.connection} local_port={link.local_port} '
-          f'signing={"on" if key else "off"} speed_factor={args.speed_factor}', flush=True)
+          f'signing={"on" if link.signing else "off"} speed_factor={args.speed_factor}',
+          flush=True)
     try:
         sim.run(should_stop=lambda: bool(stop), duration=args.duration)
     finally:

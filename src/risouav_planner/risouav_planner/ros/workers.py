@@ -8,11 +8,17 @@ class LatestJobWorker:
     Runs fn(job) on a daemon thread for the newest job submitted; older waiting jobs are dropped.
 
     For work that takes seconds (Stage 1, Stage 2's slot sampling): off the executor, so the
-    node keeps handling messages, and only the newest request is worth doing.
+    node keeps handling messages, and only the newest request is worth doing. Any exception
+    of fn(job) goes to on_error(job, exc) (the node reports it and keeps its last good
+    result) and the thread serves the next job: an uncaught one would end the thread and no
+    job would ever run again. Without on_error the exception is kept in `last_error`.
     """
 
-    def __init__(self, fn):
+    def __init__(self, fn, on_error=None):
         self._fn = fn
+        self._on_error = on_error
+        self.errors = 0
+        self.last_error = None
         self._lock = threading.Lock()
         self._waiting = None
         self._running = None
@@ -44,9 +50,20 @@ class LatestJobWorker:
                 continue
             try:
                 self._fn(job)
+            except Exception as exc:  # any failure of one job, not of the thread
+                self._failed(job, exc)
             finally:
                 with self._lock:
                     self._running = None
+
+    def _failed(self, job, exc):
+        self.errors += 1
+        self.last_error = exc
+        if self._on_error is not None:
+            try:
+                self._on_error(job, exc)
+            except Exception:  # a failing report must not end the thread
+                pass
 
     def stop(self, timeout=2.0):
         """Stop the thread (a running job is left to finish on its daemon thread)."""
