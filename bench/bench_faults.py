@@ -3,7 +3,8 @@ Fault matrix (issue 13): each fault injected into a real `risouav mission`, and 
 
 `python bench/run.py faults` (part of `make bench`; about 30 missions of ~2 min each, flown
 with --no-land). RISOUAV_FAULTS=quick runs 3 rows (a 2 s link cut mid-route, SIGKILL of
-receding_horizon and of mavlink_bridge). Rows: link cuts of 0.5-10 s at 10, 25 and 40 s after
+receding_horizon and of mavlink_bridge); RISOUAV_FAULTS=mid the cuts at 25 s only, the
+estimate faults and the kills. Rows: link cuts of 0.5-10 s at 10, 25 and 40 s after
 the ambulance starts (through the fault proxy, cut and restored by the runner), and SIGKILL of
 each onboard node at 25 s. For each: the vehicle's modes through the flight, whether the
 mission resumed (completed), the LoS fraction, slots flown, failsafe seconds, respawns, and
@@ -12,7 +13,8 @@ what the bridge put on the wire: every TX SET_POSITION_TARGET_LOCAL_NED of the r
 inside the bridge's geofence box and altitude band (the map's bounds, altitude_min of
 config/bridge.yaml up to the scenario's Z_max). Each mission takes
 the e2e lock (/tmp/risouav_e2e.lock) itself: do not run this bench under that lock.
-(No estimate fault row: the simulated vehicle has no NaN/frozen estimate option yet.)
+Estimate rows: the simulated vehicle's position and attitude NaN, or frozen (the last message
+repeated), for 2 s (`risouav mission --estimate-fault-at`).
 """
 
 import csv
@@ -53,8 +55,12 @@ def cases():
                                                       '--kill-at', '25']),
                 ('SIGKILL mavlink_bridge at 25 s', ['--kill-node', 'mavlink_bridge',
                                                     '--kill-at', '25'])]
+    cut_at = (25.0,) if os.environ.get('RISOUAV_FAULTS', '') == 'mid' else CUT_AT
     out = [(f'link cut {d:g} s at {t:g} s', ['--link-cut-at', f'{t:g}', '--link-cut-for',
-                                             f'{d:g}']) for t in CUT_AT for d in CUTS]
+                                             f'{d:g}']) for t in cut_at for d in CUTS]
+    out += [(f'estimate {kind} for 2 s at {KILL_AT:g} s',
+             ['--estimate-fault-at', f'{KILL_AT:g}', '--estimate-fault', kind,
+              '--estimate-fault-for', '2']) for kind in ('nan', 'frozen')]
     return out + [(f'SIGKILL {n} at {KILL_AT:g} s', ['--kill-node', n, '--kill-at',
                                                      f'{KILL_AT:g}']) for n in KILLED]
 

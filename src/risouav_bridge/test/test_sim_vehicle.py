@@ -4,10 +4,13 @@ import math
 
 from hypothesis import given, settings, strategies as st
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
 import pytest
+from risouav_bridge.mavlink.link import MavlinkLink
 from risouav_bridge.sim import airframe as sv
 from risouav_bridge.sim.config import SimConfig, sim_limits
 from risouav_bridge.sim.main import build_parser, config_from_args, scenario_defaults
+from risouav_bridge.sim.vehicle import SimVehicle
 from risouav_planner.energy import propulsion_power
 from risouav_planner.scenario import load_scenario
 
@@ -107,3 +110,28 @@ def test_scenario_gives_its_limits_and_start_and_options_still_win(maps_dir):
     assert (cfg.limits.u_max, cfg.limits.w_max, cfg.limits.w_dot_max) == \
         (lim.u_max, lim.w_max, lim.w_dot_max)
     assert cfg.start[2] == 0.0 and cfg.start[:2] == tuple(load_scenario(path).uav_start[:2])
+
+
+def test_estimate_fault_nan_then_frozen_then_back():
+    """An estimate fault as the bridge sees it on the wire, decoded by pymavlink."""
+    link = MavlinkLink('udpout:127.0.0.1:9', 1, 1)
+    sim = SimVehicle(link, log=lambda s: None)
+    parser = mavlink2.MAVLink(None)
+
+    def wire(t):
+        buf = sim.streams._msg_local_position_ned(t).pack(link.mav)
+        return parser.decode(bytearray(buf))
+    try:
+        good = wire(1.0)
+        sim.streams.fail_estimate('nan', 1.0, 2.0)
+        bad = wire(2.9)
+        assert bad.time_boot_ms == 2900 and all(math.isnan(v) for v in (bad.x, bad.y, bad.z))
+        back = wire(3.0)
+        assert back.time_boot_ms == 3000 and math.isfinite(back.x)
+        sim.streams.fail_estimate('frozen', 3.0, 1.0)
+        frozen = wire(3.5)
+        assert (frozen.time_boot_ms, frozen.x, frozen.y, frozen.z) == \
+            (back.time_boot_ms, back.x, back.y, back.z)
+        assert wire(4.1).time_boot_ms == 4100 and good.time_boot_ms == 1000
+    finally:
+        link.close()

@@ -39,6 +39,12 @@ def add_arguments(parser):
                         help='cut the MAVLink link (fault proxy) S s after the ambulance starts')
     parser.add_argument('--link-cut-for', type=float, default=3.0,
                         help='length of the --link-cut-at cut, s')
+    parser.add_argument('--estimate-fault-at', type=float, default=None,
+                        help="fail the vehicle's estimator S s after the ambulance starts")
+    parser.add_argument('--estimate-fault', choices=['nan', 'frozen'], default='nan',
+                        help='NaN estimates, or the last one repeated (frozen)')
+    parser.add_argument('--estimate-fault-for', type=float, default=2.0,
+                        help='estimate fault length, s')
     parser.add_argument('--kill-node', default='',
                         help='SIGKILL this process of the graph at --kill-at (fault injection)')
     parser.add_argument('--kill-at', type=float, default=None,

@@ -213,6 +213,12 @@ def run_mission(ns, stop=None):
             'record': record, 'seed': str(ns.seed), 'late_factor': str(ns.late_factor),
             'ambulance_delay': str(ns.delay), 'stop_at': str(ns.stop_at),
             'stop_duration': str(ns.stop_duration), 'speed_noise': str(ns.speed_noise)}
+    if ns.estimate_fault_at is not None:
+        if ns.external_vehicle:
+            raise MissionError('--estimate-fault-at needs the simulated vehicle (not '
+                               '--external-vehicle)')
+        args['sim_args'] = (f'--estimate-fault {ns.estimate_fault} '
+                            f'--estimate-fault-for {ns.estimate_fault_for:g}')
     if ns.connection:
         args['bridge_connection'] = ns.connection
     # MAVLink 2 signing: a fresh key per mission, or the user's; an external vehicle cannot
@@ -397,6 +403,11 @@ def _schedule_faults(ns, launch, monitor, report):
         plan.append((ns.link_cut_at, act('link cut', lambda: proxy.signal(signal.SIGUSR1))))
         plan.append((ns.link_cut_at + ns.link_cut_for,
                      act('link restored', lambda: proxy.signal(signal.SIGUSR2))))
+    if ns.estimate_fault_at is not None:
+        sim = launch['risouav_sim']
+        plan.append((ns.estimate_fault_at, act(
+            f'estimate {ns.estimate_fault} for {ns.estimate_fault_for:g} s',
+            lambda: sim.signal(signal.SIGUSR1))))
     if ns.kill_node:
         plan.append((ns.kill_at, act(f'SIGKILL {ns.kill_node}',
                                      lambda: launch[ns.kill_node].signal(signal.SIGKILL))))

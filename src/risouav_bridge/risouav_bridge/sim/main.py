@@ -61,6 +61,11 @@ def build_parser():
     p.add_argument('--signing-key-file', default='',
                    help='MAVLink 2 signing key (32 raw bytes or 64 hex chars, mode 0600, your '
                         'own); its timestamps are kept in FILE.SYS-1.timestamps; empty: off')
+    p.add_argument('--estimate-fault', choices=['nan', 'frozen'], default='nan',
+                   help='what SIGUSR1 does to the estimator: NaN position and attitude, or the '
+                        'last message repeated (time_boot_ms too)')
+    p.add_argument('--estimate-fault-for', type=float, default=2.0,
+                   help='s an estimate fault started by SIGUSR1 lasts')
     p.add_argument('--duration', type=float, default=None, help='stop after this sim time, s')
     p.add_argument('--scenario', default='',
                    help='scenario directory: start on the ground under its UAV start pose, with '
@@ -109,6 +114,8 @@ def main(argv=None):
         stop.append(signum)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    faults = []   # SIGUSR1: an estimate fault, started by the run loop at its next step
+    signal.signal(signal.SIGUSR1, lambda *_: faults.append(args.estimate_fault))
     try:
         link = MavlinkLink(args.connection, args.system_id, 1,
                            signing_key_file=args.signing_key_file or None)
@@ -120,7 +127,13 @@ def main(argv=None):
           f'signing={"on" if link.signing else "off"} speed_factor={args.speed_factor}',
           flush=True)
     try:
-        sim.run(should_stop=lambda: bool(stop), duration=args.duration)
+        def should_stop():
+            while faults:
+                kind = faults.pop()
+                sim.streams.fail_estimate(kind, sim.t, args.estimate_fault_for)
+                print(f'estimate fault: {kind} for {args.estimate_fault_for:g} s', flush=True)
+            return bool(stop)
+        sim.run(should_stop=should_stop, duration=args.duration)
     finally:
         c = dict(sim.counters, **link.counters())
         print('risouav_sim stopped: ' + ' '.join(f'{k}={v}' for k, v in c.items()), flush=True)

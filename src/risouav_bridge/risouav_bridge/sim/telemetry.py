@@ -27,6 +27,31 @@ class TelemetryStreams:
         self.vehicle = vehicle
         self.link = link
         self._next = {name: 0.0 for name in TELEMETRY_RATES}
+        self.estimate_fault = None   # (kind 'nan' | 'frozen', until sim time), see fail_estimate
+        self._last_estimate = {}     # stream -> the last good message's fields (for 'frozen')
+
+    def fail_estimate(self, kind, t, duration):
+        """
+        Fail the estimator from sim time t for duration s.
+
+        'nan': position and attitude NaN; 'frozen': their last good message repeated unchanged,
+        time_boot_ms included (a stalled estimator).
+        """
+        if kind not in ('nan', 'frozen'):
+            raise ValueError(f"estimate fault: 'nan' or 'frozen', got {kind!r}")
+        self.estimate_fault = (kind, t + float(duration))
+
+    def _estimate(self, name, t, fields):
+        """Return an estimate message's fields as the (possibly failed) estimator gives them."""
+        fault = self.estimate_fault
+        if fault is not None and t >= fault[1]:
+            fault = self.estimate_fault = None
+        if fault is None:
+            self._last_estimate[name] = fields
+            return fields
+        if fault[0] == 'frozen' and name in self._last_estimate:
+            return self._last_estimate[name]
+        return (fields[0],) + (math.nan,) * (len(fields) - 1)
 
     def send_due(self, t):
         """Send every stream that is due at sim time t."""
@@ -58,13 +83,15 @@ class TelemetryStreams:
 
     def _msg_local_position_ned(self, t):
         pos, vel = self._reported()
+        fields = (int(t * 1000),) + tuple(map(float, pos)) + tuple(map(float, vel))
         return self.link.mav.local_position_ned_encode(
-            int(t * 1000), *map(float, pos), *map(float, vel))
+            *self._estimate('LOCAL_POSITION_NED', t, fields))
 
     def _msg_attitude(self, t):
         dyn = self.vehicle.dyn
-        return self.link.mav.attitude_encode(
-            int(t * 1000), 0.0, 0.0, px4.yaw_enu_to_ned(dyn.theta), 0.0, 0.0, -dyn.omega)
+        fields = (int(t * 1000), 0.0, 0.0, float(px4.yaw_enu_to_ned(dyn.theta)), 0.0, 0.0,
+                  float(-dyn.omega))
+        return self.link.mav.attitude_encode(*self._estimate('ATTITUDE', t, fields))
 
     def _msg_global_position_int(self, t):
         veh = self.vehicle
