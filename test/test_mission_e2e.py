@@ -17,6 +17,7 @@ from geometry_msgs.msg import Point
 import numpy as np
 import pytest
 from risouav_msgs.msg import AmbulanceState, MapRoute, Setpoint, TubePath, VehicleState
+from risouav_planner import auth
 from risouav_planner.flight_check import link_samples, motion_maxima
 from risouav_planner.ros import LATCHED_QOS
 from risouav_planner.scenario import load_scenario
@@ -162,8 +163,11 @@ def test_mission_keeps_los_and_survives_bad_input(tmp_path, test_node):
             if a is not None and a.route_time > 5.0:
                 break
             time.sleep(0.2)
+        # the dispatcher's key of this mission: the bad routes are authentic, so it is their
+        # content that route_listener must refuse
+        signer = auth.Signer(auth.load_key(tmp_path / 'mission' / 'keys' / 'route.key'))
         for msg in BAD_ROUTES:
-            route_pub.publish(msg)
+            route_pub.publish(auth.sign_message(signer, msg, time.time_ns()))
             t_end = time.monotonic() + 15
             while time.monotonic() < t_end and msg.route_id not in seen:
                 for d in list(watcher.diagnostics):
@@ -186,7 +190,7 @@ def test_mission_keeps_los_and_survives_bad_input(tmp_path, test_node):
                         route_points=[Point(x=a.position.x, y=a.position.y)] +
                         [Point(x=float(x), y=float(y)) for x, y in rest])
         replan_from.append(np.array([v.position.x, v.position.y, v.position.z]))
-        route_pub.publish(good)
+        route_pub.publish(auth.sign_message(signer, good, time.time_ns()))
 
     report, output = run_mission(tmp_path, watcher, during=during)
     missing = [m.route_id for m in BAD_ROUTES if m.route_id not in seen]

@@ -450,6 +450,10 @@ def _follow_route(ns, launch, monitor, scenario, report, started):
                 with monitor.lock:
                     at = monitor.now() - monitor.t0
                 died.append({'name': name, 'code': proc.returncode, 'at_s': at})
+                if name == 'mavlink_bridge':  # the vehicle's own offboard-loss failsafe now
+                    with monitor.lock:
+                        monitor.statuses.append((monitor.now(), MissionStatus.FAILSAFE,
+                                                 'mavlink_bridge died'))
                 print(f'warning: {name} exited (code {proc.returncode}) at {at:.1f} s'
                       + ('; waiting for its respawn' if proc.spec.respawn else ''), flush=True)
             if now - dead_since[name] > ns.dead_node_land_after:
