@@ -237,12 +237,17 @@ class MavlinkBridge(Node):
                 self._p[prm.name] = prm.value
         return SetParametersResult(successful=True)
 
+    def _request(self, method, source=''):
+        """Run a sequence request (start, hold, land) now; log it, publish the status."""
+        with self._lock:
+            ok, message = method(time.monotonic(), self._vehicle)
+        self.get_logger().info(f'{source}{method.__name__}: {message}')
+        self._publish_status(force=True)
+        return ok, message
+
     def _srv(self, method):
         def handler(request, response):
-            with self._lock:
-                response.success, response.message = method(time.monotonic(), self._vehicle)
-            self.get_logger().info(f'{method.__name__}: {response.message}')
-            self._publish_status(force=True)
+            response.success, response.message = self._request(method)
             return response
         return handler
 
@@ -425,12 +430,8 @@ class MavlinkBridge(Node):
             self._diag.report('error', f'ground command refused: {exc}',
                               **self._commands.verifier.counters)
             return
-        method = {GroundCommand.START: self._seq.start, GroundCommand.HOLD: self._seq.hold,
-                  GroundCommand.LAND: self._seq.land}[command]
-        with self._lock:
-            ok, text = method(time.monotonic(), self._vehicle)
-        self.get_logger().info(f'ground {command}: {text}')
-        self._publish_status(force=True)
+        self._request({GroundCommand.START: self._seq.start, GroundCommand.HOLD: self._seq.hold,
+                       GroundCommand.LAND: self._seq.land}[command], 'ground command ')
 
     def _publish_status(self, force=False):
         # every step taken since the last status (a FAILSAFE resumed within one tick too)
