@@ -33,6 +33,11 @@ def _meets(value, target):
 def main(argv):
     """Run the selected (default: all) benchmark modules."""
     wanted = set(argv)
+    known = {p.stem[len('bench_'):] for p in HERE.glob('bench_*.py')}
+    if wanted - known:  # a typo must not run nothing and exit 0
+        print(f"bench: unknown benchmark(s) {', '.join(sorted(wanted - known))}; "
+              f"known: {', '.join(sorted(known))}", file=sys.stderr)
+        return 2
     results = []
     failed = []
     for path in sorted(HERE.glob('bench_*.py')):

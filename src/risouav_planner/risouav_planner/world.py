@@ -20,7 +20,8 @@ Two representations are built once from the same geometry:
 - convex pieces in half-space form (n . x <= c per face). Every extruded footprint is split
   into convex prisms (a convex footprint is one piece; a non-convex one or one with holes is
   split by shapely's constrained Delaunay triangulation), and a convex mesh becomes one piece
-  from its face planes. Non-convex meshes are kept as triangle soups with a containment test.
+  from its face planes. Non-convex meshes are kept as triangles (LoS, in the grid) with
+  trimesh's containment test.
 - a python-fcl BVHModel of every building surface, for the clearance (sphere) and
   swept-sphere (capsule) queries.
 
@@ -51,7 +52,6 @@ from risouav_planner.errors import RisouavError
 from risouav_planner.world_index import PieceGrid, points_inside, segments_blocked
 
 _MAX_FACES = 10      # convex footprints with more side faces than this are triangulated
-_CHUNK_PAIRS = 1 << 21   # (segment, piece) pairs per prefilter chunk (memory bound)
 
 
 def _polygon_pieces(poly, height, base=0.0):
@@ -207,9 +207,10 @@ class World:
             mesh_v.append(bv)
             mesh_f.append(bf)
         self._los = np.concatenate([np.array(los, bool), np.ones(len(boxes), bool)])
-        # the open buildings' triangles: grid items after the pieces, with exact AABBs
+        # the open buildings' and the non-convex meshes' triangles: grid items after the
+        # pieces, with exact AABBs (one compiled Moller-Trumbore for both)
         self.open_triangles = np.vstack(open_tri) if open_tri else np.zeros((0, 3, 3))
-        t = self.open_triangles
+        t = np.vstack([self.open_triangles] + [tri for _m, tri, _lo, _hi in self._soups])
         self._tri = tuple(np.ascontiguousarray(x) for x in (t[:, 0], t[:, 1] - t[:, 0],
                                                             t[:, 2] - t[:, 0]))
         self._grid = PieceGrid(np.vstack([self._lo, t.min(axis=1)]),
@@ -325,7 +326,8 @@ class World:
         Exact closed slab and Cyrus-Beck tests against the convex pieces of the grid cells the
         segment crosses (world_index); open buildings by a closed Moller-Trumbore test against
         their triangles in the same grid plus the containment of a and b in their prisms;
-        non-convex meshes by a closed Moller-Trumbore test plus the containment of a.
+        non-convex closed meshes by the same test against their triangles in the grid plus the
+        containment of a.
         """
         a = _as_points(a, 'World.segments_clear (a)')
         b = _as_points(b, 'World.segments_clear (b)')
@@ -340,16 +342,12 @@ class World:
             ends = np.concatenate([a[rest], b[rest]])
             hit = points_inside(self._grid, ends, self._n, self._c)
             blocked[rest] = hit[:len(rest)] | hit[len(rest):]
-        slo, shi = np.minimum(a, b), np.maximum(a, b)
-        for mesh, tri, mlo, mhi in self._soups:
-            cand = ~blocked & (slo <= mhi).all(axis=1) & (shi >= mlo).all(axis=1)
-            idx = np.flatnonzero(cand)
+        # a segment that crosses no triangle of a closed mesh is inside it or outside it as
+        # a whole: the containment of a decides
+        for mesh, _tri, mlo, mhi in self._soups:
+            idx = np.flatnonzero(~blocked & (a >= mlo).all(axis=1) & (a <= mhi).all(axis=1))
             if idx.size:
-                hit = _segments_hit_triangles(a[idx], b[idx], tri)
-                rest = idx[~hit]
-                if rest.size:
-                    blocked[rest[_soup_inside(mesh, a[rest])]] = True
-                blocked[idx[hit]] = True
+                blocked[idx[_soup_inside(mesh, a[idx])]] = True
         return ~blocked
 
     def points_clear(self, p, clearance):
@@ -458,42 +456,6 @@ def _is_aabb(n, c, lo, hi):
         else:
             return False
     return len(planes) == 6
-
-
-def _segments_hit_triangles(a, b, tri):
-    """
-    Test whether segment a->b (N,3) touches any triangle (T,3,3) (Moller-Trumbore).
-
-    Closed and division-free: u, v, t are compared through their numerators against det, so
-    edges and vertices are hit exactly when the products are exact (small integer or dyadic
-    coordinates). A segment coplanar with a triangle (det = 0) is left to the triangles of the
-    neighbouring faces and to the containment test of a.
-    """
-    out = np.zeros(len(a), bool)
-    v0 = tri[None, :, 0]
-    e1, e2 = tri[None, :, 1] - v0, tri[None, :, 2] - v0
-    step = max(1, _CHUNK_PAIRS // max(1, len(tri)))
-    for s in range(0, len(a), step):
-        sa = a[s:s + step]
-        d = (b[s:s + step] - sa)[:, None]
-        pvec = np.cross(d, e2)
-        det = _dot(pvec, e1)
-        tvec = sa[:, None] - v0
-        qvec = np.cross(tvec, e1)
-        sgn = np.sign(det)
-        det = det * sgn
-        u = _dot(tvec, pvec) * sgn
-        v = _dot(d, qvec) * sgn
-        t = _dot(qvec, e2) * sgn
-        hit = (det > 0) & (u >= 0) & (v >= 0) & (u + v <= det) & (t >= 0) & (t <= det)
-        out[s:s + len(sa)] = hit.any(axis=1)
-    return out
-
-
-def _dot(x, y):
-    """Dot products over the last axis in a fixed order (world_kernels does the same)."""
-    # not einsum: its summation order is an implementation detail (measured: (x0 + x2) + x1)
-    return (x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]) + x[..., 2] * y[..., 2]
 
 
 def _soup_inside(mesh, p):

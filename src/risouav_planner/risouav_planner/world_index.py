@@ -10,11 +10,12 @@ float operations in the same order: the closed slab test against the piece's AAB
 box pieces), then Cyrus-Beck clipping against its closed half-spaces. Compiled with numba
 (world_kernels; no fastmath, so no fused multiply-adds: bit-for-bit the numpy arithmetic).
 
-Open buildings (world.py) add a second item kind: their triangles, listed after the pieces
-(item npieces + t is triangle t, with its AABB in boxes like a piece's). A segment's LoS
+Open buildings and non-convex closed meshes (world.py) add a second item kind: their
+triangles, listed after the pieces (item npieces + t is triangle t, with its AABB in boxes
+like a piece's). A segment's LoS
 test against a triangle is an AABB overlap widened by the same margin (so that the decision
 is always the float test's, even where its rounding says hit just outside the triangle), then
-the closed division-free Moller-Trumbore test of world._segments_hit_triangles. The prism pieces
+the closed division-free Moller-Trumbore test (world_kernels._hits_triangle). The prism pieces
 of open buildings are flagged los = False: containment only, never LoS (LoS is from the
 triangles).
 """

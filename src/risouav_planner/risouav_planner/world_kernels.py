@@ -61,8 +61,9 @@ def _clip(n, c, a, b):
 
 @jit
 def _hits_triangle(pa, pb, v0, e1, e2):
-    # closed division-free Moller-Trumbore: the operations of world._segments_hit_triangles
-    # in the same order (det = 0, a segment in the triangle's plane, is a miss there too)
+    # closed and division-free: u, v, t compared through their numerators against det, so
+    # edges and vertices are hit exactly when the products are exact; det = 0 (a segment in
+    # the triangle's plane) is left to the neighbouring faces and to containment
     d0, d1, d2 = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
     p0 = d1 * e2[2] - d2 * e2[1]
     p1 = d2 * e2[0] - d0 * e2[2]

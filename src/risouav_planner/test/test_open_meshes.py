@@ -20,8 +20,7 @@ import yaml
 
 from risouav_planner.errors import RisouavError
 from risouav_planner.scenario import load_scenario
-from risouav_planner.world import (_segments_hit_triangles, load_mesh, load_mesh_parts,
-                                   part_building, World)
+from risouav_planner.world import load_mesh, load_mesh_parts, part_building, World
 
 MAPS = pathlib.Path(__file__).resolve().parents[3] / 'maps'
 PITCH = 40          # lot pitch (m): street centre lines at x, y = 40 k
@@ -335,6 +334,28 @@ def test_segments_clear_matches_the_exact_reference(city, world):
                                 np.array([w[1] for w in wedge], float)).all()
 
 
+def numpy_moller_trumbore(a, b, tri):
+    """Closed division-free Moller-Trumbore in numpy: the kernel's float operations, in order."""
+    def dot(x, y):
+        return (x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]) + x[..., 2] * y[..., 2]
+    v0 = tri[None, :, 0]
+    e1, e2 = tri[None, :, 1] - v0, tri[None, :, 2] - v0
+    out = np.zeros(len(a), bool)
+    for s in range(0, len(a), 200):
+        sa = a[s:s + 200]
+        d = (b[s:s + 200] - sa)[:, None]
+        pvec = np.cross(d, e2)
+        det = dot(pvec, e1)
+        tvec = sa[:, None] - v0
+        qvec = np.cross(tvec, e1)
+        sgn = np.sign(det)
+        det = det * sgn
+        u, v, t = dot(tvec, pvec) * sgn, dot(d, qvec) * sgn, dot(qvec, e2) * sgn
+        hit = (det > 0) & (u >= 0) & (v >= 0) & (u + v <= det) & (t >= 0) & (t <= det)
+        out[s:s + len(sa)] = hit.any(axis=1)
+    return out
+
+
 def test_kernel_is_the_numpy_moller_trumbore_on_floats(city, world):
     # non-integer segments near the triangles: the compiled test and the numpy one must decide
     # alike (the same float operations), whatever rounding does
@@ -346,7 +367,7 @@ def test_kernel_is_the_numpy_moller_trumbore_on_floats(city, world):
     a = target + rng.normal(0, 8, (3000, 3))
     b = a + (target - a) * rng.choice([1.0, 1.0 + 1e-12, 1.0 - 1e-12, 2.0], (3000, 1))
     a[:, 2], b[:, 2] = np.abs(a[:, 2]), np.abs(b[:, 2])
-    hit = _segments_hit_triangles(a, b, tri)
+    hit = numpy_moller_trumbore(a, b, tri)
     ends = world.inside(a) | world.inside(b)
     np.testing.assert_array_equal(world.segments_clear(a, b), ~(hit | ends))
 
