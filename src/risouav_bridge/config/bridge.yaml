@@ -22,3 +22,4 @@ mavlink_bridge:
     publish_raw: true
     resume_after_failsafe: true         # resume after a link/stream failsafe, never a pilot's
     hold_land_timeout: 30.0             # s of planner silence before landing; 0 = never
+    geoid_separation: 0.0               # m, N: uav/fix altitude = AMSL + N (sim: 0)

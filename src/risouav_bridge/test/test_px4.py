@@ -68,5 +68,6 @@ def test_geofence_clamp():
 
 
 def test_local_to_global_one_degree_of_latitude():
-    lat, lon, alt = px4.local_to_global(111319.49, 0.0, -10.0, 47.0, 8.0, 400.0)
-    assert abs(lat - 48.0) < 1e-3 and lon == 8.0 and alt == 410.0
+    # PX4's sphere (R = 6371000 m): one degree of latitude is R * pi / 180 = 111194.93 m
+    lat, lon, alt = px4.local_to_global(111194.93, 0.0, -10.0, 47.0, 8.0, 400.0)
+    assert abs(lat - 48.0) < 1e-6 and abs(lon - 8.0) < 1e-12 and alt == 410.0

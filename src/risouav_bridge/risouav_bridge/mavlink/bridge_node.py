@@ -48,6 +48,10 @@ non-finite target at the wire  refused, counted (targets_refused)          goes 
 =============================  ==========================================  ===================
 
 With `resume_after_failsafe` false every FAILSAFE is final (restart with ~/start_mission).
+
+Where the scenario has an `origin`, the node also publishes sensor_msgs/NavSatFix on
+`uav/fix` (each GLOBAL_POSITION_INT, stamped on receipt, frame `uav`) and `ambulance/fix`
+(each ambulance/state through the origin, its stamp, frame `ambulance`); see mavlink.navsat.
 """
 
 import math
@@ -58,14 +62,17 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from risouav_msgs.msg import GroundCommand, MavlinkPacket, MissionStatus, Setpoint, VehicleState
+from risouav_msgs.msg import (AmbulanceState, GroundCommand, MavlinkPacket, MissionStatus,
+                              Setpoint, VehicleState)
 from risouav_planner.auth import CommandVerifier, load_key, Verifier
 from risouav_planner.errors import RisouavError
+from risouav_planner.geo import EnuFrame
 from risouav_planner.ros import Diagnostics, LATCHED_QOS, PublisherGuard, run_node
 from risouav_planner.scenario import load_scenario
+from sensor_msgs.msg import NavSatFix
 from std_srvs.srv import Trigger
 
-from risouav_bridge.mavlink import offboard, px4, telemetry
+from risouav_bridge.mavlink import navsat, offboard, px4, telemetry
 from risouav_bridge.mavlink.link import MavlinkLink
 from risouav_bridge.mavlink.safety import finite_target, SafetyFilter
 from risouav_bridge.mavlink.telemetry import TelemetryObserver
@@ -116,6 +123,9 @@ PARAMETERS = [
      True, None),
     ('command_key_file', '', 'HMAC key file (mode 0600) ground stations sign /ground/command '
      'with; empty = no ground command is taken', True, None),
+    ('geoid_separation', 0.0, 'geoid height N (m) at the site: uav/fix altitude (WGS84 '
+     "ellipsoidal) = GLOBAL_POSITION_INT's AMSL alt + N; risouav_sim reports N = 0", True,
+     None),
 ]
 # Parameters that weaken safety: refused while the vehicle flies a mission (issue 14).
 LOCKED_IN_FLIGHT = ('link_timeout', 'setpoint_timeout', 'hold_land_timeout',
@@ -145,9 +155,10 @@ class MavlinkBridge(Node):
         self._p = p
         box_min = list(p['geofence_min_xy']) + [p['altitude_min']]
         box_max = list(p['geofence_max_xy']) + [p['altitude_max']]
-        world, clearance = None, 0.0
+        world, clearance, origin = None, 0.0, None
         if p['scenario']:
             sc = load_scenario(p['scenario'])
+            origin = sc.origin
             lo, hi = sc.world.bounds
             box_min = [float(lo[0]), float(lo[1]), p['altitude_min']]
             box_max = [float(hi[0]), float(hi[1]), float(sc.limits.z_max)]
@@ -186,6 +197,19 @@ class MavlinkBridge(Node):
             self._commands = CommandVerifier(Verifier([load_key(p['command_key_file'])]))
             self.create_subscription(GroundCommand, '/ground/command', self._on_ground_command,
                                      10)
+        self._fix_pub = self._frame = None
+        if origin is not None:
+            self._frame = EnuFrame(origin)
+            self._fix_pub = self.create_publisher(NavSatFix, navsat.UAV_TOPIC, 10)
+            self._amb_fix_pub = self.create_publisher(NavSatFix, navsat.AMBULANCE_TOPIC, 10)
+            self.create_subscription(AmbulanceState, 'ambulance/state', self._on_ambulance, 10)
+            self._counters['fixes_invalid'] = 0
+            self.get_logger().info(
+                f'scenario origin {origin.lat:.7f}, {origin.lon:.7f}, {origin.alt:g} m: '
+                f'NavSatFix on {self._fix_pub.topic_name} and {self._amb_fix_pub.topic_name}')
+        else:
+            self.get_logger().info('no scenario origin: no NavSatFix published (uav/fix, '
+                                   'ambulance/fix need `origin` in the scenario)')
         self.create_service(Trigger, '~/start_mission', self._srv(self._seq.start))
         self.create_service(Trigger, '~/hold', self._srv(self._seq.hold))
         self.create_service(Trigger, '~/land', self._srv(self._seq.land))
@@ -395,6 +419,11 @@ class MavlinkBridge(Node):
                     self._link.send(self._link.mav.timesync_encode(time.monotonic_ns(), value))
         if (telemetry.POSITION, None) in events:
             self._publish_state()  # outside the lock: a setpoint arriving meanwhile goes out
+        elif self._fix_pub is not None and msg.get_type() == 'GLOBAL_POSITION_INT' and \
+                msg.get_srcSystem() == self._p['target_system']:
+            self._publish_fix(self._fix_pub, navsat.UAV_FRAME, self.get_clock().now().to_msg(),
+                              navsat.fix_from_global_position_int(
+                                  msg.lat, msg.lon, msg.alt, self._p['geoid_separation']))
 
     # ---- ROS out ---------------------------------------------------------------------------
 
@@ -420,6 +449,23 @@ class MavlinkBridge(Node):
             pose.pose.orientation.z = math.sin(v.yaw / 2.0)
             pose.pose.orientation.w = math.cos(v.yaw / 2.0)
             self._pose_pub.publish(pose)
+
+    def _publish_fix(self, pub, frame_id, stamp, fix):
+        if fix is None:
+            self._counters['fixes_invalid'] += 1
+            return
+        msg = NavSatFix(latitude=fix.latitude, longitude=fix.longitude, altitude=fix.altitude,
+                        position_covariance=list(fix.position_covariance),
+                        position_covariance_type=fix.position_covariance_type)
+        msg.status.status, msg.status.service = fix.status, fix.service
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        pub.publish(msg)
+
+    def _on_ambulance(self, msg):
+        p = msg.position
+        self._publish_fix(self._amb_fix_pub, navsat.AMBULANCE_FRAME, msg.header.stamp,
+                          navsat.fix_from_enu(self._frame, (p.x, p.y, p.z)))
 
     def _on_ground_command(self, msg):
         """Run a ground station's command only when its signature verifies (issue 14)."""

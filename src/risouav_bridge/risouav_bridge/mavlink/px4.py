@@ -212,11 +212,55 @@ def clamp_to_geofence(position, box_min, box_max):
     return c, bool(np.any(c != p))
 
 
-EARTH_RADIUS = 6378137.0
+# PX4's mean earth radius (PX4-Autopilot src/lib/geo/geo.h, CONSTANTS_RADIUS_OF_EARTH).
+EARTH_RADIUS = 6371000.0
+
+
+class MapProjection:
+    """
+    PX4's local <-> global map projection (PX4-Autopilot src/lib/geo/geo.cpp, MapProjection).
+
+    Azimuthal equidistant on a sphere of radius EARTH_RADIUS about the reference (the EKF
+    origin): x north, y east, metres; lat, lon in degrees. It is PX4's model, not geodesy: on
+    the WGS84 ellipsoid its distances are off by (R_ellipsoid / EARTH_RADIUS - 1), e.g. at
+    60 deg N +2.0 m north and +3.7 m east per km from the reference (test_navsat.py measures
+    it against the exact ENU frame of risouav_planner.geo).
+    """
+
+    def __init__(self, lat0, lon0):
+        """Take the reference point (deg), as MapProjection::initReference does."""
+        self.lat0, self.lon0 = float(lat0), float(lon0)
+        self._lat = math.radians(self.lat0)
+        self._lon = math.radians(self.lon0)
+        self._sin, self._cos = math.sin(self._lat), math.cos(self._lat)
+
+    def project(self, lat, lon):
+        """Return (x north, y east) in m of a point (deg): MapProjection::project."""
+        la, lo = math.radians(lat), math.radians(lon)
+        sin_la, cos_la, cos_d = math.sin(la), math.cos(la), math.cos(lo - self._lon)
+        c = math.acos(min(1.0, max(-1.0, self._sin * sin_la + self._cos * cos_la * cos_d)))
+        k = c / math.sin(c) if c != 0.0 else 1.0
+        return (k * (self._cos * sin_la - self._sin * cos_la * cos_d) * EARTH_RADIUS,
+                k * cos_la * math.sin(lo - self._lon) * EARTH_RADIUS)
+
+    def reproject(self, x, y):
+        """Return (lat, lon) in deg of a local (x north, y east) in m: ::reproject."""
+        xr, yr = x / EARTH_RADIUS, y / EARTH_RADIUS
+        c = math.hypot(xr, yr)
+        if c == 0.0:
+            return self.lat0, self.lon0
+        sin_c, cos_c = math.sin(c), math.cos(c)
+        lat = math.asin(cos_c * self._sin + xr * sin_c * self._cos / c)
+        lon = self._lon + math.atan2(yr * sin_c, c * self._cos * cos_c - xr * self._sin * sin_c)
+        return math.degrees(lat), math.degrees(lon)
 
 
 def local_to_global(north, east, down, lat0, lon0, alt0):
-    """Flat-earth NED offset (m) from an origin (deg, deg, m AMSL) to (lat, lon, alt AMSL)."""
-    lat = lat0 + math.degrees(north / EARTH_RADIUS)
-    lon = lon0 + math.degrees(east / (EARTH_RADIUS * math.cos(math.radians(lat0))))
+    """
+    Global position of a local NED offset (m) from the reference (deg, deg, m), as PX4 has it.
+
+    lat/lon: MapProjection.reproject; altitude: alt0 - down (PX4 adds the local height to the
+    reference altitude, in whatever datum alt0 is: AMSL in PX4).
+    """
+    lat, lon = MapProjection(lat0, lon0).reproject(float(north), float(east))
     return lat, lon, alt0 - down

@@ -36,7 +36,8 @@ class SimConfig:
     What the simulated vehicle is and where it starts (SI units, ENU, PX4 parameter names).
 
     limits: the airframe's eq. (1)/(14) limits; start (3,) and start_yaw: the pose on the
-    ground; home: (lat deg, lon deg, alt m AMSL) of the local origin; loss_timeout:
+    ground; home: (lat deg, lon deg, alt m) of the local origin, alt the WGS84 ellipsoidal
+    height (the sim's AMSL: geoid separation 0), a scenario's origin if it has one; loss_timeout:
     COM_OF_LOSS_T, s; failsafe: COM_OBL_RC_ACT, 'hold' or 'land'; wind (3,) mean, m/s, gust
     std, m/s; gps_noise: reported-position noise std, m; seed: of the one noise generator;
     rate: physics Hz (>= 100); speed_factor: sim time per wall time; takeoff_altitude:

@@ -29,9 +29,13 @@ def build_parser():
     p.add_argument('--connection', default='udpout:127.0.0.1:14540',
                    help='MAVLink endpoint (pymavlink URL); PX4 SITL sends to 14540')
     p.add_argument('--system-id', type=int, default=d.system_id)
-    p.add_argument('--home-lat', type=float, default=d.home[0], help='deg, local origin')
-    p.add_argument('--home-lon', type=float, default=d.home[1], help='deg, local origin')
-    p.add_argument('--home-alt', type=float, default=d.home[2], help='m AMSL, local origin')
+    p.add_argument('--home-lat', type=float, default=d.home[0],
+                   help="deg WGS84, local origin (--scenario: its origin's)")
+    p.add_argument('--home-lon', type=float, default=d.home[1],
+                   help="deg WGS84, local origin (--scenario: its origin's)")
+    p.add_argument('--home-alt', type=float, default=d.home[2],
+                   help='m, local origin: WGS84 ellipsoidal height, reported as AMSL with a '
+                        "geoid separation of 0 (--scenario: its origin's)")
     p.add_argument('--start', type=float, nargs=3, default=list(d.start),
                    metavar=('X', 'Y', 'Z'), help='start position on the ground, ENU m')
     p.add_argument('--start-yaw', type=float, default=d.start_yaw, help='rad from east (ENU)')
@@ -86,14 +90,22 @@ def build_parser():
 
 
 def scenario_defaults(path):
-    """Option defaults taken from a scenario: the start pose's ground point and the limits."""
+    """
+    Option defaults taken from a scenario: the start pose's ground point and the limits.
+
+    With an `origin`, the home (the local origin's WGS84 position) is the origin: the local
+    frame is then the scenario's ENU frame on the globe, and the global position follows it.
+    """
     sc = load_scenario(path)
     lim = sc.limits
     x, y, _ = sc.uav_start
-    return {'start': [float(x), float(y), 0.0], 'start_yaw': float(sc.uav_start_yaw),
-            'v_max': lim.v_max, 'u_max': lim.u_max, 'w_max': lim.w_max,
-            'v_dot_max': lim.v_dot_max, 'u_dot_max': lim.u_dot_max,
-            'w_dot_max': lim.w_dot_max}
+    out = {'start': [float(x), float(y), 0.0], 'start_yaw': float(sc.uav_start_yaw),
+           'v_max': lim.v_max, 'u_max': lim.u_max, 'w_max': lim.w_max,
+           'v_dot_max': lim.v_dot_max, 'u_dot_max': lim.u_dot_max,
+           'w_dot_max': lim.w_dot_max}
+    if sc.origin is not None:
+        out.update(home_lat=sc.origin.lat, home_lon=sc.origin.lon, home_alt=sc.origin.alt)
+    return out
 
 
 def config_from_args(args):
@@ -146,6 +158,7 @@ def main(argv=None):
         return 2
     print(f'risouav_sim ready: {args.connection} local_port={link.local_port} '
           f'gcs={args.gcs_connection or "off"} airframe={args.airframe} '
+          f'home={args.home_lat:.7f},{args.home_lon:.7f},{args.home_alt:.2f} '
           f'signing={"on" if link.signing else "off"} speed_factor={args.speed_factor}',
           flush=True)
     try:

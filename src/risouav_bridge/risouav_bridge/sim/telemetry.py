@@ -7,11 +7,22 @@ the ground station link at those of its "Normal" mode (GCS_RATES). SET_MESSAGE_I
 changes a stream's rate on the link it came on (-1 stops it, 0 restores the default) and
 MAV_CMD_REQUEST_MESSAGE sends one message now, as PX4's mavlink_receiver.cpp does.
 Positions are reported with the GPS noise of the vehicle, NED on the wire. No rclpy.
+
+The global position (GLOBAL_POSITION_INT, HOME_POSITION) is the exact WGS84 position of the
+vehicle's local ENU position, the local origin being `home_geo` (the scenario's origin when it
+has one): risouav_planner.geo.EnuFrame, the frame the scenario's map is in, so a fix and the
+map agree. A real PX4 instead derives it through its spherical map projection
+(px4.MapProjection, 2-4 m per km off the ellipsoid): the sim's local frame is the scenario's
+ENU frame, not PX4's projection of it. Altitudes: MAVLink's fields are AMSL; the sim takes the
+geoid separation as 0, so its `alt` fields carry the WGS84 ellipsoidal height (the origin's alt
+is ellipsoidal): a client adding that separation (0) gets the ellipsoidal height back.
 """
 
 import math
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from risouav_planner.geo import EnuFrame, GeoOrigin
 
 from risouav_bridge.mavlink import px4
 
@@ -40,6 +51,7 @@ class TelemetryStreams:
         self._next = {name: 0.0 for name in self.rates}
         self.estimate_fault = None   # (kind 'nan' | 'frozen', until sim time), see fail_estimate
         self._last_estimate = {}     # stream -> the last good message's fields (for 'frozen')
+        self._frame = None           # EnuFrame at home_geo, built at the first global message
 
     def fail_estimate(self, kind, t, duration):
         """
@@ -145,10 +157,16 @@ class TelemetryStreams:
                   float(-dyn.omega))
         return self.link.mav.attitude_encode(*self._estimate('ATTITUDE', t, fields))
 
+    def _global(self, ned):
+        """WGS84 (lat, lon deg, ellipsoidal height m) of a local NED position (see above)."""
+        if self._frame is None or self._frame.origin != GeoOrigin(*self.vehicle.home_geo):
+            self._frame = EnuFrame(GeoOrigin(*self.vehicle.home_geo))
+        return (float(v) for v in self._frame.to_geodetic(px4.ned_to_enu(ned)))
+
     def _msg_global_position_int(self, t):
         veh = self.vehicle
         pos, vel = self._reported()
-        lat, lon, alt = px4.local_to_global(pos[0], pos[1], pos[2], *veh.home_geo)
+        lat, lon, alt = self._global(pos)
         rel = -pos[2] + veh.home_local[2]
         hdg = int(round(math.degrees(px4.yaw_enu_to_ned(veh.dyn.theta)) * 100)) % 36000
         return self.link.mav.global_position_int_encode(
@@ -168,7 +186,7 @@ class TelemetryStreams:
     def _msg_home_position(self, t):
         veh = self.vehicle
         h = px4.enu_to_ned(veh.home_local)
-        lat, lon, alt = px4.local_to_global(h[0], h[1], h[2], *veh.home_geo)
+        lat, lon, alt = self._global(h)
         return self.link.mav.home_position_encode(
             int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
             *map(float, h), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(t * 1e6))
