@@ -1,7 +1,10 @@
-"""Shared fixtures (all test dirs): an isolated ROS_DOMAIN_ID per test and an rclpy context."""
+"""Shared test fixtures (all test dirs): an isolated ROS domain per test, rclpy, the CLI."""
 
 import itertools
 import os
+import shutil
+import subprocess
+import sys
 
 import pytest
 
@@ -30,3 +33,12 @@ def ros_context(ros_domain):
     rclpy.init(context=context, domain_id=ros_domain)
     yield context
     context.try_shutdown()
+
+
+def run_risouav(*args, timeout=60, env=None):
+    """Run `risouav ARGS` as a user does (the installed command); return the CompletedProcess."""
+    exe = shutil.which('risouav')
+    cmd = [exe] if exe else [sys.executable, '-m', 'risouav_bridge.cli.main']
+    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
+                          timeout=timeout,
+                          env=dict(os.environ if env is None else env, PYTHONUNBUFFERED='1'))

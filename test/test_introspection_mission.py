@@ -9,15 +9,13 @@ mission_status, the setpoint stream it receives) and against the bridge's config
 
 import os
 import re
-import subprocess
 from concurrent.futures import ThreadPoolExecutor
-import shutil
-import sys
 import time
 
 from launch_testing_risouav import assert_exit_codes
 from mission_graph import fly, Observer, start_graph, wait_ready
 import pytest
+from risouav_fixtures import run_risouav
 from risouav_msgs.msg import Setpoint
 import yaml
 
@@ -29,11 +27,8 @@ HZ_WINDOW_S = 6.0
 
 
 def risouav(*args, timeout=90):
-    """Run `risouav ARGS` on the test's ROS domain; return the CompletedProcess."""
-    exe = shutil.which('risouav')
-    cmd = [exe] if exe else [sys.executable, '-m', 'risouav_bridge.cli.main']
-    p = subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
-                       timeout=timeout, env=dict(os.environ, PYTHONUNBUFFERED='1'))
+    """Run `risouav ARGS` on the test's ROS domain; return its stdout."""
+    p = run_risouav(*args, timeout=timeout)
     assert p.returncode == 0, f'{args}: rc {p.returncode}\n{p.stdout}\n{p.stderr}'
     return p.stdout
 

@@ -11,14 +11,11 @@ checked against what the node publishes, declares and answers. Run under the e2e
 
 import os
 import re
-import shutil
 from concurrent.futures import ThreadPoolExecutor
-import subprocess
-import sys
 import time
 
 import pytest
-from risouav_fixtures import allocate_domain_id
+from risouav_fixtures import allocate_domain_id, run_risouav
 import yaml
 
 pytestmark = pytest.mark.e2e
@@ -105,12 +102,8 @@ def target():
 
 def risouav(*args, timeout=60):
     """Run `risouav ARGS` on the test's domain; return the CompletedProcess."""
-    exe = shutil.which('risouav')
-    cmd = [exe] if exe else [sys.executable, '-m', 'risouav_bridge.cli.main']
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
-                          timeout=timeout, env=env)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return run_risouav(*args, timeout=timeout, env=env)
 
 
 # commands about one name stop waiting as soon as it is seen: a long wait costs nothing when
