@@ -17,6 +17,7 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <!-- the core: arrays, scenario files, the LoS world (fcl: pip python-fcl; trimesh reads
        meshes and uses rtree and scipy for its queries), the figures -->
   <exec_depend>python3-numpy</exec_depend>
@@ -27,6 +28,9 @@
   <exec_depend>python3-rtree</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-osmium</exec_depend>
+  <exec_depend>python3-networkx</exec_depend>
+  <exec_depend>python3-pyproj</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

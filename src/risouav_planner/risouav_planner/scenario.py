@@ -174,7 +174,10 @@ _SCHEMA = {
     'name': _REQ, 'description': _OPT,
     # origin: {lat, lon, alt} (WGS84 deg, m) of the ENU origin, optional (see _origin)
     'origin': _OPT,
-    'map': {'buildings': _OPT, 'meshes': _OPT, 'mesh_parts': _OPT, 'bounds': _REQ},
+    # map.streets: the street graph of an imported city (streets.json, read by risouav
+    # route only; see risouav_planner.streets)
+    'map': {'buildings': _OPT, 'meshes': _OPT, 'mesh_parts': _OPT, 'bounds': _REQ,
+            'streets': _OPT},
     'base_stations': _REQ,
     'route': {'id': _OPT, 'points': _REQ, 'segment_times': _REQ, 'mt_height': _OPT},
     'uav': {'start': _REQ, 'start_yaw': _REQ},
@@ -411,6 +414,8 @@ def load_scenario(path):
         rd.fail('map.buildings', 'a GeoJSON file name', geojson)
     if not isinstance(meshes, list) or not all(isinstance(x, str) for x in meshes):
         rd.fail('map.meshes', 'a list of mesh file names', meshes)
+    if 'streets' in m and (not isinstance(m['streets'], str) or not m['streets']):
+        rd.fail('map.streets', 'a street graph file name (streets.json)', m['streets'])
     if parts is not None and (not isinstance(parts, str) or not parts):
         rd.fail('map.mesh_parts', 'a folder name (of PLY/OBJ/STL mesh parts)', parts)
     world = World.from_files(

@@ -3,13 +3,13 @@
 import argparse
 import sys
 
-from risouav_bridge.cli import demo, evaluate, ground, launch, log, mission, node, param, plan, \
-    replay, service, topic
+from risouav_bridge.cli import demo, evaluate, ground, launch, log, map as map_cli, mission, \
+    node, param, plan, replay, route as route_cli, service, topic
 
 # verb -> its module (add_arguments, main), in the order `risouav -h` lists them.
 VERBS = {'plan': plan, 'mission': mission, 'demo': demo, 'launch': launch, 'replay': replay,
          'log': log, 'ground': ground, 'evaluate': evaluate, 'topic': topic, 'node': node,
-         'param': param, 'service': service}
+         'param': param, 'service': service, 'map': map_cli, 'route': route_cli}
 
 
 def build_parser():
