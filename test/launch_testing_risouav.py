@@ -30,7 +30,8 @@ SESSION_TOKEN = f'{os.getpid()}-{time.time_ns()}'
 os.environ['RISOUAV_TEST_SESSION'] = SESSION_TOKEN  # inherited by everything a test starts
 PROJECT_EXECUTABLES = {'risouav_sim', 'mavlink_bridge', 'route_listener', 'tube_planner',
                        'receding_horizon', 'beamformer', 'ambulance', 'mcap_recorder',
-                       'risouav_fault_proxy', 'scene_publisher', 'mission_executive'}
+                       'risouav_fault_proxy', 'scene_publisher', 'mission_executive',
+                       'lifecycle_manager'}
 
 
 def _reap_all():

@@ -34,6 +34,7 @@ setup(
             'mcap_recorder = risouav_bridge.log.recorder_node:main',
             'mission_executive = risouav_bridge.mission.executive_node:main',
             'scene_publisher = risouav_bridge.viz.scene_node:main',
+            'lifecycle_manager = risouav_bridge.run.lifecycle_manager_node:main',
         ],
     },
 )

@@ -5,13 +5,12 @@ import math
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from risouav_msgs.msg import AmbulanceState, LinkQuality, PhaseShifts
 from risouav_planner import channel
 from risouav_planner.errors import RisouavError
 from risouav_planner.evaluation.metrics import link_samples
-from risouav_planner.ros import (Diagnostics, point, quaternion_yaw, run_node,
+from risouav_planner.ros import (Diagnostics, ManagedNode, point, quaternion_yaw, run_managed,
                                  scenario_parameters)
 
 from risouav_beamformer.beamforming import beamform, carry_to, loss_db, PHASE_MODES
@@ -24,7 +23,7 @@ def _lag(later, earlier):
     return (later.sec - earlier.sec) + 1e-9 * (later.nanosec - earlier.nanosec)
 
 
-class Beamformer(Node):
+class Beamformer(ManagedNode):
     """
     Computes Theta for the flown geometry (heading and antenna height included) and its SNR (8).
 
@@ -43,6 +42,9 @@ class Beamformer(Node):
 
     def __init__(self):
         super().__init__('beamformer')
+
+    def configure(self):
+        """Parameters and the scenario, the phase and link publishers."""
         d = ParameterDescriptor
         self._scenario, seed = scenario_parameters(self, 'seed of the Rayleigh direct link')
         self.declare_parameter('varpi', 0.0, d(description='common phase offset of (17), rad'))
@@ -62,11 +64,14 @@ class Beamformer(Node):
                                f'{self._mode!r}', 'beamformer')
         self._rng = np.random.default_rng(seed + 17)
         self._diag = Diagnostics(self)
-        self._phase_pub = self.create_publisher(PhaseShifts, 'phase_shifts', 10)
-        self._link_pub = self.create_publisher(LinkQuality, 'link_quality', 10)
+        self._phase_pub = self.create_lifecycle_publisher(PhaseShifts, 'phase_shifts', 10)
+        self._link_pub = self.create_lifecycle_publisher(LinkQuality, 'link_quality', 10)
         self._mt = None
         self._count = 0
         self._errors = 0
+
+    def activate(self):
+        """Take the ambulance's reports and the vehicle's poses."""
         self.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
         self.create_subscription(PoseStamped, 'vehicle_pose', self._on_pose,
                                  qos_profile_sensor_data)
@@ -145,4 +150,4 @@ class Beamformer(Node):
 
 def main(args=None):
     """Entry point of the beamformer executable."""
-    return run_node(Beamformer, args)
+    return run_managed(Beamformer, args)

@@ -38,6 +38,14 @@ launch:
 # respawn_delay s. The simulated vehicle, the ambulance, the fault proxy and the recorder are not.
 - arg: {name: respawn, default: "true"}
 - arg: {name: respawn_delay, default: "1.0"}
+# managed:=true (issue 17): route_listener, tube_planner, receding_horizon and beamformer start
+# unconfigured (autostart false) and lifecycle_manager configures, then activates them in that
+# order and bonds with them (get_state every 0.5 s); a managed node that dies is not respawned:
+# the manager makes the bridge hold, then land, and deactivates the others. Default false: the
+# nodes activate themselves and respawn as above.
+- arg: {name: managed, default: "false"}
+- arg: {name: bond_timeout, default: "4.0"}
+- arg: {name: hold_before_land, default: "5.0"}
 
 - executable:
     name: fault_proxy
@@ -89,9 +97,10 @@ launch:
     pkg: risouav_planner
     exec: route_listener
     name: route_listener
-    respawn: "$(var respawn)"
+    respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: route_key_file, value: "'$(var route_key_file)'"}
     remap:
@@ -101,9 +110,10 @@ launch:
     pkg: risouav_planner
     exec: tube_planner
     name: tube_planner
-    respawn: "$(var respawn)"
+    respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
 
@@ -111,9 +121,10 @@ launch:
     pkg: risouav_planner
     exec: receding_horizon
     name: receding_horizon
-    respawn: "$(var respawn)"
+    respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
 
@@ -121,12 +132,23 @@ launch:
     pkg: risouav_beamformer
     exec: beamformer
     name: beamformer
-    respawn: "$(var respawn)"
+    respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
     - {name: phase_mode, value: "$(var phase_mode)"}
+
+# The lifecycle manager of managed:=true (the bridge stays unmanaged: it lands the vehicle).
+- node:
+    pkg: risouav_bridge
+    exec: lifecycle_manager
+    name: lifecycle_manager
+    if: "$(var managed)"
+    param:
+    - {name: bond_timeout, value: "$(var bond_timeout)"}
+    - {name: hold_before_land, value: "$(var hold_before_land)"}
 
 # The 3-D scene and map positions for Foxglove/Lichtblick (/scene/static, /scene,
 # /location/*), recorded with the rest; scene:=false leaves it out. foxglove_port > 0: also

@@ -16,7 +16,6 @@ import threading
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.node import Node
 from rclpy.time import Time
 from risouav_msgs.msg import AmbulanceState, MissionStatus, Setpoint, TubePath, VehicleState
 from risouav_msgs.msg import MapRoute as MapRouteMsg
@@ -24,9 +23,9 @@ from nav_msgs.msg import Path
 
 from risouav_planner.errors import RisouavError
 from risouav_planner.receding import ProgressRate, RecedingHorizon, VehicleHistory
-from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, nav_path, point,
-                                 PublisherGuard, route_from_msg, run_node, scenario_parameters,
-                                 tube_plan_from_msg)
+from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, ManagedNode,
+                                 nav_path, point, PublisherGuard, route_from_msg, run_managed,
+                                 scenario_parameters, tube_plan_from_msg)
 
 
 # Ambulance reports older than this are not planned from (it reports at 10 Hz).
@@ -37,20 +36,24 @@ def _seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-class RecedingHorizonNode(Node):
+class RecedingHorizonNode(ManagedNode):
     """Publishes a setpoint per ambulance report; re-solves the horizon as slots begin."""
 
     def __init__(self):
         super().__init__('receding_horizon')
+
+    def configure(self):
+        """Parameters and the scenario, the setpoint publishers, the slot-sampling thread."""
         d = ParameterDescriptor
         self._scenario, self._seed = scenario_parameters(self, 'random seed of Stage 2')
         self.declare_parameter('horizon_slots', 0, d(
             description='slots per horizon (0: E, one segment)', read_only=True))
         self._horizon_slots = int(self.get_parameter('horizon_slots').value) or None
         self._diag = Diagnostics(self)
-        self._sp_pub = self.create_publisher(Setpoint, 'setpoint', 10)
-        self._path_pub = self.create_publisher(Path, 'horizon', 10)
-        self._status_pub = self.create_publisher(MissionStatus, 'receding_horizon/status', 10)
+        self._sp_pub = self.create_lifecycle_publisher(Setpoint, 'setpoint', 10)
+        self._path_pub = self.create_lifecycle_publisher(Path, 'horizon', 10)
+        self._status_pub = self.create_lifecycle_publisher(MissionStatus,
+                                                           'receding_horizon/status', 10)
         self._routes = {}
         self._tubes = {}
         self._rh = None            # (RecedingHorizon, stamp key, TubePath) in force
@@ -61,6 +64,10 @@ class RecedingHorizonNode(Node):
         self._last = None          # (Command, started) of the last report planned from
         self._rate = ProgressRate()
         self._steps = 0
+        self._worker = LatestJobWorker(self._prepare, on_error=self._on_prepare_error)
+
+    def activate(self):
+        """Take routes and tubes (from the planner's own nodes only), vehicle and ambulance."""
         # issue 14: the planner-internal topics only from the planner's own nodes
         self._route_guard = PublisherGuard.from_parameter(
             self, 'expected_route_publisher', 'route_listener', MapRouteMsg, 'route',
@@ -71,7 +78,10 @@ class RecedingHorizonNode(Node):
         self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
         self.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
         self.create_timer(1.0, self._report)
-        self._worker = LatestJobWorker(self._prepare, on_error=self._on_prepare_error)
+
+    def cleanup(self):
+        """Stop the slot-sampling thread."""
+        self._worker.stop()
 
     # ------------------------------------------------------------------ tubes
 
@@ -240,12 +250,7 @@ class RecedingHorizonNode(Node):
                           solves=rh.solves, solve_p99_ms=f'{p99:.2f}', segment=cmd.segment,
                           slot=cmd.slot, preparing=preparing, worker_errors=self._worker.errors)
 
-    def destroy_node(self):
-        """Stop the slot-sampling thread."""
-        self._worker.stop()
-        super().destroy_node()
-
 
 def main(args=None):
     """Entry point of the receding_horizon executable."""
-    return run_node(RecedingHorizonNode, args)
+    return run_managed(RecedingHorizonNode, args)

@@ -9,23 +9,26 @@ every route is taken, as before, and the diagnostics say so (WARN).
 import time
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.node import Node
 from risouav_msgs.msg import MapRoute as MapRouteMsg
 
 from risouav_planner.auth import load_key, Verifier, WINDOW_S
 from risouav_planner.errors import RisouavError
 from risouav_planner.route import check_route_on_map, load_route_file, make_route
-from risouav_planner.ros import Diagnostics, from_point, LATCHED_QOS, point, run_node
+from risouav_planner.ros import (Diagnostics, from_point, LATCHED_QOS, ManagedNode, point,
+                                 run_managed)
 from risouav_planner.scenario import load_scenario
 
 UNAUTHENTICATED = 'routes are unauthenticated: no route_key_file'
 
 
-class RouteListener(Node):
+class RouteListener(ManagedNode):
     """Validates incoming routes; the last good route stays in force on bad input."""
 
     def __init__(self):
         super().__init__('route_listener')
+
+    def configure(self):
+        """Parameters, the route key and the scenario; the latched route publisher."""
         self.declare_parameter('route_file', '', ParameterDescriptor(
             description='YAML file with route_points [[x, y], ...] and segment_times [s, ...]',
             read_only=True))
@@ -48,14 +51,16 @@ class RouteListener(Node):
         self._scenario = None
         if self.get_parameter('scenario').value:
             self._scenario = load_scenario(self.get_parameter('scenario').value)
-        self._pub = self.create_publisher(MapRouteMsg, 'route', LATCHED_QOS)
+        self._pub = self.create_lifecycle_publisher(MapRouteMsg, 'route', LATCHED_QOS)
         self._diag = Diagnostics(self)
         self._route = None
-        # latched: an ambulance that shared its route before this node started is still heard
-        self.create_subscription(MapRouteMsg, 'route_in', self._on_route, LATCHED_QOS)
-        route_file = self.get_parameter('route_file').value
         if self._verifier is None:
             self.get_logger().warn(UNAUTHENTICATED)
+
+    def activate(self):
+        """Listen for routes (latched: a route shared before activation is still heard)."""
+        self.create_subscription(MapRouteMsg, 'route_in', self._on_route, LATCHED_QOS)
+        route_file = self.get_parameter('route_file').value
         if route_file:
             self._load_file(route_file)
         else:
@@ -79,7 +84,7 @@ class RouteListener(Node):
 
     def _load_file(self, path):
         try:
-            route = load_route_file(path)
+            route = load_route_file(path, self._scenario)  # WGS84 files need its origin
         except RisouavError as exc:
             self._reject(str(exc))
             return
@@ -130,4 +135,4 @@ class RouteListener(Node):
 
 def main(args=None):
     """Entry point of the route_listener executable."""
-    return run_node(RouteListener, args)
+    return run_managed(RouteListener, args)

@@ -4,43 +4,54 @@ import threading
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.node import Node
 from risouav_msgs.msg import MapRoute as MapRouteMsg
 from risouav_msgs.msg import MissionStatus, TubePath, VehicleState
 from nav_msgs.msg import Path
 from visualization_msgs.msg import MarkerArray
 
 from risouav_planner.errors import RisouavError
-from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, nav_path,
-                                 PublisherGuard, route_from_msg, run_node, scenario_parameters,
-                                 tube_markers, tube_to_msg)
+from risouav_planner.ros import (Diagnostics, LATCHED_QOS, LatestJobWorker, ManagedNode,
+                                 nav_path, PublisherGuard, route_from_msg, run_managed,
+                                 scenario_parameters, tube_markers, tube_to_msg)
 from risouav_planner.stage1 import plan_tube
 
 
-class TubePlanner(Node):
+class TubePlanner(ManagedNode):
     """Plans a tube per route; a failed plan keeps the last good tube in force."""
 
     def __init__(self):
         super().__init__('tube_planner')
+
+    def configure(self):
+        """Parameters and the scenario, the latched tube publishers, the planning thread."""
         d = ParameterDescriptor
         self._scenario, self._seed = scenario_parameters(self, 'random seed of Stage 1')
         self.declare_parameter('retries', 2, d(description='automatic retries with more '
                                                'samples and a smaller radius', read_only=True))
         self._retries = int(self.get_parameter('retries').value)
         self._diag = Diagnostics(self)
-        self._tube_pub = self.create_publisher(TubePath, 'tube_path', LATCHED_QOS)
-        self._path_pub = self.create_publisher(Path, 'tube_path/path', LATCHED_QOS)
-        self._marker_pub = self.create_publisher(MarkerArray, 'tube_path/markers', LATCHED_QOS)
-        self._status_pub = self.create_publisher(MissionStatus, 'tube_planner/status', 10)
+        self._tube_pub = self.create_lifecycle_publisher(TubePath, 'tube_path', LATCHED_QOS)
+        self._path_pub = self.create_lifecycle_publisher(Path, 'tube_path/path', LATCHED_QOS)
+        self._marker_pub = self.create_lifecycle_publisher(MarkerArray, 'tube_path/markers',
+                                                           LATCHED_QOS)
+        self._status_pub = self.create_lifecycle_publisher(MissionStatus, 'tube_planner/status',
+                                                           10)
         self._lock = threading.Lock()
         self._vehicle = None
         self._last_good = None
+        self._worker = LatestJobWorker(self._plan, on_error=self._on_plan_error)
+
+    def activate(self):
+        """Take routes (from route_listener only) and the vehicle's state."""
         self._route_guard = PublisherGuard.from_parameter(  # issue 14: /route is internal
             self, 'expected_route_publisher', 'route_listener', MapRouteMsg, 'route',
             self._on_route, LATCHED_QOS)
         self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
-        self._worker = LatestJobWorker(self._plan, on_error=self._on_plan_error)
         self._status(MissionStatus.IDLE, 'waiting for a route')
+
+    def cleanup(self):
+        """Stop the planning thread."""
+        self._worker.stop()
 
     def _on_plan_error(self, msg, exc):
         """Report a bug in planning one route; keep the last good tube, plan the next."""
@@ -108,12 +119,7 @@ class TubePlanner(Node):
             f'{plan.runtime_s:.2f} s')
         self._status(MissionStatus.READY, 'tube path published', route.route_id)
 
-    def destroy_node(self):
-        """Stop the planning thread."""
-        self._worker.stop()
-        super().destroy_node()
-
 
 def main(args=None):
     """Entry point of the tube_planner executable."""
-    return run_node(TubePlanner, args)
+    return run_managed(TubePlanner, args)

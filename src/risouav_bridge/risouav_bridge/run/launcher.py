@@ -4,7 +4,8 @@ A small launcher for ROS 2 YAML launch files (the launch packages are not instal
 It reads the same files `ros2 launch` reads: a top-level `launch:` list of `arg` (name,
 default), `node` (pkg, exec, name, namespace, param [name/value or from: file], remap
 [from/to], args, ros_args, output) and `executable` (cmd, name, cwd, env) entries, with the
-substitutions $(var x), $(env X [default]), $(find-pkg-share pkg) and $(find-pkg-prefix pkg).
+substitutions $(var x), $(env X [default]), $(find-pkg-share pkg), $(find-pkg-prefix pkg) and
+launch's boolean $(not x), $(and x y), $(or x y).
 Each node runs as its own process; output lines are prefixed with the process name and kept.
 Shutdown follows launch: SIGINT, SIGTERM after 5 s, SIGKILL after 5 s more; exit codes are
 reported. `respawn: true` works as in launch_ros: a process that exits is started again after
@@ -30,7 +31,11 @@ from risouav_planner.errors import RisouavError
 MISSION_LAUNCH_FILE = 'mission.launch.yaml'
 SIGINT_TIMEOUT = 5.0
 SIGTERM_TIMEOUT = 5.0
-_SUBST = re.compile(r'\$\((\S+?)(?:\s+([^)]*))?\)')
+# the innermost $(...) first: its arguments hold no ')' and no '$('
+_SUBST = re.compile(r'\$\(([^\s()$]+)(?:\s+((?:[^)$]|\$(?!\())*))?\)')
+# launch's $(not x), $(and x y), $(or x y): (number of values, function)
+_LOGIC = {'not': (1, lambda a: not a), 'and': (2, lambda a, b: a and b),
+          'or': (2, lambda a, b: a or b)}
 _KNOWN = {
     'arg': {'name', 'default', 'description', 'choices'},
     'node': {'pkg', 'exec', 'name', 'namespace', 'param', 'remap', 'args', 'ros_args',
@@ -38,6 +43,14 @@ _KNOWN = {
     'executable': {'cmd', 'name', 'cwd', 'env', 'output', 'shell', 'args', 'if', 'unless',
                    'respawn', 'respawn_delay'},
 }
+
+
+def _boolean(text, what, where):
+    """Read a boolean value of a substitution as launch does (true/false/1/0, any case)."""
+    value = text.strip().lower()
+    if value not in ('true', 'false', '1', '0'):
+        raise RisouavError(f'$({what}) takes true/false, got {text!r}', where)
+    return value in ('true', '1')
 
 
 def ament_prefixes():
@@ -135,6 +148,12 @@ class LaunchDescription:
                 return os.path.join(find_package_prefix(rest), 'share', rest)
             if what == 'find-pkg-prefix':
                 return find_package_prefix(rest)
+            if what in _LOGIC:  # launch's boolean substitutions: 'true' or 'false'
+                values = [_boolean(v, what, where) for v in rest.split()]
+                if len(values) != _LOGIC[what][0]:
+                    raise RisouavError(f'$({what}) takes {_LOGIC[what][0]} value(s), got '
+                                       f'{rest!r}', where)
+                return str(_LOGIC[what][1](*values)).lower()
             raise RisouavError(f'unsupported substitution $({what})', where)
         previous = None
         while previous != text:  # nested substitutions resolve inside out
