@@ -335,7 +335,7 @@ def test_segments_clear_matches_the_exact_reference(city, world):
 
 
 def numpy_moller_trumbore(a, b, tri):
-    """Closed division-free Moller-Trumbore in numpy: the kernel's float operations, in order."""
+    """Test a -> b against triangles in numpy: the kernel's float operations, in its order."""
     def dot(x, y):
         return (x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1]) + x[..., 2] * y[..., 2]
     v0 = tri[None, :, 0]

@@ -225,29 +225,37 @@ def split_node_name(full_name):
 # ---------------------------------------------------------------------------------------------
 # Parameters (ros2param's conventions)
 
+def _param_kinds():
+    """Map each ParameterType to its ros2param type name, value field and `get` label."""
+    from rcl_interfaces.msg import ParameterType as T
+    return {
+        T.PARAMETER_BOOL: ('boolean', 'bool_value', 'Boolean value is:'),
+        T.PARAMETER_INTEGER: ('integer', 'integer_value', 'Integer value is:'),
+        T.PARAMETER_DOUBLE: ('double', 'double_value', 'Double value is:'),
+        T.PARAMETER_STRING: ('string', 'string_value', 'String value is:'),
+        T.PARAMETER_BYTE_ARRAY: ('byte array', 'byte_array_value', 'Byte values are:'),
+        T.PARAMETER_BOOL_ARRAY: ('boolean array', 'bool_array_value', 'Boolean values are:'),
+        T.PARAMETER_INTEGER_ARRAY: ('integer array', 'integer_array_value',
+                                    'Integer values are:'),
+        T.PARAMETER_DOUBLE_ARRAY: ('double array', 'double_array_value', 'Double values are:'),
+        T.PARAMETER_STRING_ARRAY: ('string array', 'string_array_value', 'String values are:'),
+    }
+
+
 def _param_type_names():
     from rcl_interfaces.msg import ParameterType as T
-    return {T.PARAMETER_NOT_SET: 'not set', T.PARAMETER_BOOL: 'boolean',
-            T.PARAMETER_INTEGER: 'integer', T.PARAMETER_DOUBLE: 'double',
-            T.PARAMETER_STRING: 'string', T.PARAMETER_BYTE_ARRAY: 'byte array',
-            T.PARAMETER_BOOL_ARRAY: 'boolean array', T.PARAMETER_INTEGER_ARRAY: 'integer array',
-            T.PARAMETER_DOUBLE_ARRAY: 'double array',
-            T.PARAMETER_STRING_ARRAY: 'string array'}
+    names = {t: kind[0] for t, kind in _param_kinds().items()}
+    names[T.PARAMETER_NOT_SET] = 'not set'
+    return names
 
 
 def parameter_value_to_python(pv):
     """Return the Python value of an rcl_interfaces/ParameterValue (arrays as lists)."""
     from rcl_interfaces.msg import ParameterType as T
-    attr = {T.PARAMETER_BOOL: 'bool_value', T.PARAMETER_INTEGER: 'integer_value',
-            T.PARAMETER_DOUBLE: 'double_value', T.PARAMETER_STRING: 'string_value',
-            T.PARAMETER_BYTE_ARRAY: 'byte_array_value',
-            T.PARAMETER_BOOL_ARRAY: 'bool_array_value',
-            T.PARAMETER_INTEGER_ARRAY: 'integer_array_value',
-            T.PARAMETER_DOUBLE_ARRAY: 'double_array_value',
-            T.PARAMETER_STRING_ARRAY: 'string_array_value'}.get(pv.type)
-    if attr is None:
+    kind = _param_kinds().get(pv.type)
+    if kind is None:
         return None
-    value = getattr(pv, attr)
+    value = getattr(pv, kind[1])
     if pv.type == T.PARAMETER_BYTE_ARRAY:
         return [b if isinstance(b, int) else ord(b) for b in value]
     return list(value) if pv.type >= T.PARAMETER_BOOL_ARRAY else value
@@ -285,18 +293,12 @@ def parameter_value_from_string(text):
 def format_parameter_get(pv):
     """Return ros2param get's line for a ParameterValue ('Integer value is: 5')."""
     from rcl_interfaces.msg import ParameterType as T
-    labels = {T.PARAMETER_BOOL: 'Boolean value is:', T.PARAMETER_INTEGER: 'Integer value is:',
-              T.PARAMETER_DOUBLE: 'Double value is:', T.PARAMETER_STRING: 'String value is:',
-              T.PARAMETER_BYTE_ARRAY: 'Byte values are:',
-              T.PARAMETER_BOOL_ARRAY: 'Boolean values are:',
-              T.PARAMETER_INTEGER_ARRAY: 'Integer values are:',
-              T.PARAMETER_DOUBLE_ARRAY: 'Double values are:',
-              T.PARAMETER_STRING_ARRAY: 'String values are:'}
     if pv.type == T.PARAMETER_NOT_SET:
         return 'Parameter not set.'
-    if pv.type not in labels:
+    kind = _param_kinds().get(pv.type)
+    if kind is None:
         raise IntrospectError(f"Unknown parameter type '{pv.type}'")
-    return f'{labels[pv.type]} {parameter_value_to_python(pv)}'
+    return f'{kind[2]} {parameter_value_to_python(pv)}'
 
 
 def insert_dotted(tree, name, value):
