@@ -49,7 +49,8 @@ from shapely.geometry import shape as shapely_shape
 from shapely.geometry.polygon import orient
 
 from risouav_planner.errors import RisouavError
-from risouav_planner.world_index import PieceGrid, points_inside, segments_blocked
+from risouav_planner.world_index import (PieceGrid, points_inside, points_near,
+                                         segments_blocked)
 
 _MAX_FACES = 10      # convex footprints with more side faces than this are triangulated
 
@@ -354,15 +355,20 @@ class World:
         """
         Return True where p (N,3) is outside all buildings and farther than clearance.
 
-        Distance by a python-fcl sphere-vs-BVH collision (a sphere touching a wall is not
-        clear); inside by the exact half-space test (fcl only sees surfaces).
+        A sphere touching a wall is not clear. Box pieces are decided exactly on the grid (the
+        distance to a box is the distance to its AABB); a point within the clearance of any
+        other piece's or triangle's AABB goes to a python-fcl sphere-vs-BVH collision. Inside
+        by the exact half-space test (fcl only sees surfaces).
         """
         p = _as_points(p, 'World.points_clear')
         ok = ~self.inside(p)
         r = float(clearance)
         if r > 0:
+            idx = np.flatnonzero(ok)
+            near = points_near(self._grid, p[idx], r, self._is_box)
+            ok[idx[near == 1]] = False
             req = fcl.CollisionRequest()
-            for i in np.flatnonzero(ok):
+            for i in idx[near == 2]:
                 obj = fcl.CollisionObject(fcl.Sphere(r), fcl.Transform(p[i]))
                 if fcl.collide(obj, self._fcl, req, fcl.CollisionResult()):
                     ok[i] = False

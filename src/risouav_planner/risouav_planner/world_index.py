@@ -121,7 +121,27 @@ def points_inside(grid, p, normals, offsets):
     return out
 
 
+def points_near(grid, p, r, is_box):
+    """
+    Classify points by their distance to the grid's items: (N,) int8.
+
+    0: farther than r from every item's AABB (clear); 1: within r (closed) of a box piece,
+    whose AABB is the solid, so not clear, exactly; 2: within r of some other item's AABB
+    only (a convex piece that is not a box, or a triangle): the caller decides exactly.
+    """
+    p = np.ascontiguousarray(p, float)
+    out = np.zeros(len(p), np.int8)
+    if len(p) and len(grid.items):
+        # the cell range is widened far above rounding, so an item within r is always visited
+        margin = 1e-6 * (1.0 + float(np.abs(p[:, :2]).max()) + float(r))
+        _kernels()['near'](p, float(r), margin, grid.origin[0], grid.origin[1], grid.cell,
+                           grid.nx, grid.ny, grid.start, grid.items, grid.boxes, is_box,
+                           len(is_box), out)
+    return out
+
+
 def _kernels():
     """Return the compiled kernels, imported on first use (numba takes ~0.7 s to import)."""
     from risouav_planner import world_kernels
-    return {'segments': world_kernels.segments, 'inside': world_kernels.inside}
+    return {'segments': world_kernels.segments, 'inside': world_kernels.inside,
+            'near': world_kernels.near}

@@ -1,10 +1,10 @@
 """
-The compiled kernels of world_index: LoS of segments and containment of points on a PieceGrid.
+The compiled kernels of world_index on a PieceGrid: LoS, containment, nearness (clearance).
 
 numba, without fastmath (no reassociation, no fused multiply-adds), so each test is the float
 arithmetic of world.py's numpy version; cached on disk after the first compile (about 2 s).
-Grid items below npieces are convex pieces, the others triangles of open buildings (item
-npieces + t is triangle t, given as v0, e1 = v1 - v0, e2 = v2 - v0).
+Grid items below npieces are convex pieces, the others triangles of open buildings and of
+non-convex meshes (item npieces + t is triangle t, given as v0, e1 = v1 - v0, e2 = v2 - v0).
 """
 
 import math
@@ -173,3 +173,39 @@ def inside(p, ox, oy, cell, nx, ny, start, items, normals, offsets, npieces, out
             if ok:
                 out[s] = True
                 break
+
+
+@jit
+def near(p, r, margin, ox, oy, cell, nx, ny, start, items, boxes, is_box, npieces, out):
+    # out: 0 = farther than r from every item's AABB, 1 = within r of a box piece (its AABB is
+    # the solid: exact), 2 = within r of another item's AABB only (decided by the caller)
+    r2 = r * r
+    for s in range(len(p)):
+        x = p[s]
+        w = r + margin
+        i0, i1 = _cell_of(x[0] - w, ox, cell, nx), _cell_of(x[0] + w, ox, cell, nx)
+        j0, j1 = _cell_of(x[1] - w, oy, cell, ny), _cell_of(x[1] + w, oy, cell, ny)
+        status = 0
+        for i in range(i0, i1 + 1):
+            for j in range(j0, j1 + 1):
+                c = i * ny + j
+                for q in range(start[c], start[c + 1]):
+                    bx = boxes[q]
+                    d2 = 0.0
+                    for k in range(3):
+                        if x[k] < bx[k]:
+                            d2 += (bx[k] - x[k]) * (bx[k] - x[k])
+                        elif x[k] > bx[k + 3]:
+                            d2 += (x[k] - bx[k + 3]) * (x[k] - bx[k + 3])
+                    if d2 > r2:
+                        continue
+                    item = items[q]
+                    if item < npieces and is_box[item]:
+                        status = 1
+                        break
+                    status = 2
+                if status == 1:
+                    break
+            if status == 1:
+                break
+        out[s] = status

@@ -177,6 +177,28 @@ def test_points_clear_matches_box_distance(boxes, pts, r):
     np.testing.assert_allclose(w.distance(p), d, atol=1e-6)
 
 
+def test_points_clear_on_boxes_and_polygons_matches_prism_distance():
+    # box pieces are decided on the grid, the rotated and L-shaped footprints through fcl: both
+    # against the distance to the prisms from shapely (xy) and the roof height (z)
+    rng = np.random.default_rng(11)
+    rings = [[(0, 0), (12, 0), (12, 8), (0, 8)],                        # a box
+             [(30, 0), (38, 6), (32, 14), (24, 8)],                     # rotated
+             [(0, 30), (16, 30), (16, 36), (6, 36), (6, 46), (0, 46)],  # L-shaped
+             [(40, 30), (52, 30), (52, 44), (40, 44)]]                  # a box
+    heights = [20.0, 15.0, 25.0, 9.0]
+    w = World.from_polygons(rings, heights)
+    polys = [shapely.Polygon(r) for r in rings]
+    p = rng.uniform([-10, -10, 0], [62, 56, 35], (3000, 3))
+    for r in (0.5, 3.0, 7.5):
+        d = np.min([np.hypot([poly.distance(shapely.Point(x, y)) for x, y in p[:, :2]],
+                             np.maximum(p[:, 2] - h, 0.0))
+                    for poly, h in zip(polys, heights)], axis=0)
+        decided = np.abs(d - r) > 1e-6
+        got = w.points_clear(p, r)
+        np.testing.assert_array_equal(got[decided], (d > r)[decided])
+        assert 0.2 < got.mean() < 0.95
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(box(), min_size=1, max_size=3),
        st.lists(st.tuples(point, point), min_size=1, max_size=15), st.floats(0.2, 2.5))
