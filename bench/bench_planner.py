@@ -1,6 +1,7 @@
 """
-Planner benchmarks (issue 4): Stage 1 on dense_urban, the DP at K = 50 / Q = 100, brute force
-against the DP, and Stage 2 per-slot runtime with B = 200.
+Planner benchmarks (issue 4): Stage 1 on dense_urban and on the OSM city maps/helsinki (issue
+16), the DP at K = 50 / Q = 100, brute force against the DP, and Stage 2 per-slot runtime with
+B = 200.
 
 `python bench/run.py planner`.
 """
@@ -50,6 +51,24 @@ def run():
                  'settings': {'Q_k': scenario.planner.samples_per_point, 'K': 8,
                               'seeds': list(range(7)), 'max_s': max(times),
                               'attempts': attempts}})
+
+    # Stage 1 on the real city (OpenStreetMap, issue 16): the same, after one warm-up plan
+    # (the first plan in a fresh process also loads the map and the compiled kernels)
+    city = load_scenario(ROOT / 'maps' / 'helsinki')
+    t0 = time.perf_counter()
+    stage1.plan_tube(city, rng=np.random.default_rng(99), retries=2)
+    cold = time.perf_counter() - t0
+    times = []
+    for seed in range(5):
+        t0 = time.perf_counter()
+        stage1.plan_tube(city, rng=np.random.default_rng(seed), retries=2)
+        times.append(time.perf_counter() - t0)
+    rows.append({'figure': 'stage1 helsinki, OSM real city (median of 5 seeds)',
+                 'value': float(np.median(times)), 'unit': 's', 'target': '< 2',
+                 'settings': {'buildings': city.world.num_buildings,
+                              'route_points': len(city.route.route_points),
+                              'seeds': list(range(5)), 'max_s': max(times),
+                              'first_plan_in_process_s': cold}})
 
     # the DP alone at K = 50, Q = 100 (with the exact count)
     model = _model(scenario)

@@ -60,6 +60,10 @@ def add_arguments(parser):
     parser.add_argument('--dead-node-land-after', type=float, default=20.0,
                         help='hold and land when a critical process is dead (not respawned) '
                              'this long, s')
+    parser.add_argument('--managed', action='store_true',
+                        help='lifecycle-managed graph (issue 17): the lifecycle manager brings '
+                             'the planners and the beamformer up in order and, when one dies, '
+                             'holds, lands and reports it (no respawn)')
     parser.add_argument('--route-time-limit', type=float, default=0.0, metavar='S',
                         help='end the route after S s of ambulance route time (the FlyMission '
                              "goal's route_time_limit; 0: the whole route); then land")

@@ -43,6 +43,7 @@ from risouav_planner import auth
 from risouav_planner.evaluation.metrics import flight_rows_metrics
 from risouav_planner.ros import BackgroundNode, LATCHED_QOS
 from risouav_planner.scenario import load_scenario
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from risouav_bridge.mavlink.signing import mission_key_file
@@ -51,6 +52,8 @@ from risouav_bridge.run.launcher import free_udp_port, launch_file_path, Launch,
 
 # Processes whose loss does not endanger the flight: the mission flies on and reports them.
 NONCRITICAL = ('mcap_recorder',)
+# the lifecycle manager's nodes: with --managed it, not the runner, takes the graph down
+MANAGED_NODES = ('route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
 TRACK_COLUMNS = ['t', 'x', 'y', 'z', 'yaw', 'mt_x', 'mt_y', 'bs', 'los_bsru', 'los_rumt',
                  'los_bsmt', 'snr_db', 'snr_db_reported', 'route_time', 'segment', 'slot',
                  'vx', 'vy', 'vz', 'mode', 'setpoint_x', 'setpoint_y', 'setpoint_z', 'time_boot',
@@ -81,6 +84,9 @@ class MissionMonitor(BackgroundNode):
         n.create_subscription(Setpoint, 'setpoint', self._set('setpoint'), 50)
         n.create_subscription(TubePath, 'tube_path', self._set('tube'), LATCHED_QOS)
         n.create_subscription(MissionStatus, 'mission_status', self._on_status, LATCHED_QOS)
+        self.lifecycle = None  # the lifecycle manager's last report (a managed graph)
+        n.create_subscription(String, '/lifecycle_manager/status', self._on_lifecycle,
+                              LATCHED_QOS)
         n.create_timer(1.0 / sample_rate, self._sample)
         self.action = ActionClient(n, FlyMission, '/fly_mission')
         self.goal = None       # the accepted goal's handle
@@ -141,6 +147,14 @@ class MissionMonitor(BackgroundNode):
             if last is None or (last[1], last[2]) != (msg.state, msg.message):
                 self.statuses.append((self.now(), msg.state, msg.message))
             self.status = msg
+
+    def _on_lifecycle(self, msg):
+        try:
+            report = json.loads(msg.data)
+        except ValueError:
+            return      # not the manager's JSON: keep the last good report
+        with self.lock:
+            self.lifecycle = report
 
     def _set(self, name):
         def cb(msg):
@@ -273,6 +287,8 @@ def run_mission(ns, stop=None):
             'stop_duration': str(ns.stop_duration), 'speed_noise': str(ns.speed_noise)}
     args['airframe'] = getattr(ns, 'airframe', 'heading')  # risouav_sim --airframe
     args['phase_mode'] = getattr(ns, 'phase_mode', 'exact')  # beamformer phase_mode
+    if getattr(ns, 'managed', False):
+        args['managed'] = 'true'   # lifecycle_manager: ordered bring-up, safe take-down
     if ns.estimate_fault_at is not None:
         if ns.external_vehicle:
             raise MissionError('--estimate-fault-at needs the simulated vehicle (not '
@@ -490,6 +506,8 @@ def _fly(ns, launch, monitor, scenario, report, started, timers):
         if state and state not in shown:
             shown.add(state)
             _announce(state, ns, monitor, scenario)
+        if getattr(ns, 'managed', False):
+            _managed_take_down(ns, monitor, report)   # raises once the manager took it down
         if result is not None:
             if result.landed:
                 print('landed and disarmed', flush=True)
@@ -516,6 +534,8 @@ def _fly(ns, launch, monitor, scenario, report, started, timers):
                                                  'mavlink_bridge died'))
                 print(f'warning: {name} exited (code {proc.returncode}) at {at:.1f} s'
                       + ('; waiting for its respawn' if proc.spec.respawn else ''), flush=True)
+            if getattr(ns, 'managed', False) and name in MANAGED_NODES:
+                continue    # the lifecycle manager takes the graph down (see above)
             if now - dead_since[name] > ns.dead_node_land_after or \
                     (name == 'mission_executive' and not proc.spec.respawn):
                 report['dead_node'] = name
@@ -536,6 +556,44 @@ def _fly(ns, launch, monitor, scenario, report, started, timers):
             _progress(monitor, scenario, started)
             last = time.monotonic()
         time.sleep(0.05)
+
+
+def _managed_take_down(ns, monitor, report):
+    """After the lifecycle manager took the graph down: wait for touchdown, then raise."""
+    with monitor.lock:
+        lc = monitor.lifecycle
+    if lc is None:
+        return
+    report['lifecycle'] = lc
+    if lc.get('state') not in ('taking_down', 'down', 'bring_up_failed'):
+        return
+    dead, reason = lc.get('dead_node'), lc.get('reason') or ''
+    failed = lc.get('failed') or {}
+    if dead:
+        report['dead_node'] = dead
+    report['ended_by'] = 'managed_take_down'
+    print(f"lifecycle manager: {lc['state'].replace('_', ' ')}: "
+          f"{dead or failed.get('node')} ({reason or failed.get('reason', '')}); the bridge "
+          f"holds, then lands", flush=True)
+    deadline = time.monotonic() + ns.abort_land_timeout
+    while time.monotonic() < deadline:
+        monitor.check_stop()
+        with monitor.lock:
+            down = _on_ground(monitor) or (monitor.vehicle is not None and
+                                           not monitor.vehicle.armed)
+            report['lifecycle'] = monitor.lifecycle
+        if down:
+            report['landed'] = True
+            report['safe_end'] = 'managed take-down: the manager held, then landed'
+            print('landed and disarmed', flush=True)
+            break
+        time.sleep(0.1)
+    else:
+        report['safe_end'] = (f'managed take-down: not on the ground within '
+                              f'{ns.abort_land_timeout:g} s')
+    what = f'{dead} died' if dead else f"bring-up failed at {failed.get('node')}"
+    raise MissionError(f'lifecycle manager took the graph down: {what}'
+                       + (f' ({reason})' if reason else ''))
 
 
 def _announce(state, ns, monitor, scenario):
@@ -559,6 +617,13 @@ def _end_safely(ns, launch, monitor, stop, report):
     flying = v is not None and v.armed and \
         v.landed_state != VehicleState.LANDED_STATE_ON_GROUND
     report['flying_at_end'] = bool(flying)
+    if report.get('ended_by') == 'managed_take_down':
+        # the manager held and landed: no cancel (the executive would hold a landing vehicle);
+        # a landing that did not finish is commanded again, directly
+        if not report.get('landed'):
+            _land_directly(ns, monitor, stop, report, stop.count,
+                           time.monotonic() + ns.abort_land_timeout, hold=False)
+        return
     executive = launch.processes.get('mission_executive')
     goal_running = monitor.goal is not None and monitor.result is None and \
         executive is not None and executive.returncode is None
