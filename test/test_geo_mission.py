@@ -10,16 +10,15 @@ the same stamp. The scenario: the shipped real city, maps/helsinki.
 
 import glob
 import json
-import math
 import os
 import pathlib
 import subprocess
 import time
 
+from geo_oracle import to_enu
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
-from pyproj import Transformer
 import pytest
 from risouav_planner.scenario import load_scenario
 
@@ -31,19 +30,9 @@ LOS_TARGET = 0.99
 pytestmark = pytest.mark.e2e
 
 
-def to_enu(lat, lon, h, origin):
-    """ENU (m) of WGS84 points: PROJ's ECEF (EPSG:4978), then the rotation at the origin."""
-    ecef = Transformer.from_crs('EPSG:4979', 'EPSG:4978', always_xy=True)
-    x, y, z = ecef.transform(np.asarray(lon, float), np.asarray(lat, float),
-                             np.asarray(h, float))
-    x0, y0, z0 = ecef.transform(origin.lon, origin.lat, origin.alt)
-    phi, lam = math.radians(origin.lat), math.radians(origin.lon)
-    rot = np.array([[-math.sin(lam), math.cos(lam), 0.0],
-                    [-math.sin(phi) * math.cos(lam), -math.sin(phi) * math.sin(lam),
-                     math.cos(phi)],
-                    [math.cos(phi) * math.cos(lam), math.cos(phi) * math.sin(lam),
-                     math.sin(phi)]])
-    return np.stack([x - x0, y - y0, z - z0], axis=-1) @ rot.T
+def fix_enu(lat, lon, h, origin):
+    """ENU (m) of WGS84 fixes (geo_oracle: not risouav_planner.geo)."""
+    return to_enu(lat, lon, h, (origin.lat, origin.lon, origin.alt))
 
 
 def read_bag(record, topics):
@@ -94,8 +83,8 @@ def test_georeferenced_mission_fixes_match_the_enu_flight(tmp_path):
     assert f0.header.frame_id == 'uav' and f0.status.status == 0 and f0.status.service == 1
     assert f0.position_covariance_type == 0
     t = np.array([s for s, _ in fixes])
-    enu = to_enu([m.latitude for _, m in fixes], [m.longitude for _, m in fixes],
-                 [m.altitude for _, m in fixes], origin)
+    enu = fix_enu([m.latitude for _, m in fixes], [m.longitude for _, m in fixes],
+                  [m.altitude for _, m in fixes], origin)
     want = np.stack([np.interp(t, st[:, 0], st[:, k]) for k in (1, 2, 3)], axis=-1)
     err = np.linalg.norm(enu - want, axis=1)
     flown = float(np.sum(np.linalg.norm(np.diff(want[:, :2], axis=0), axis=1)))
@@ -103,8 +92,8 @@ def test_georeferenced_mission_fixes_match_the_enu_flight(tmp_path):
     states = {t: m for t, m in bag['/ambulance/state']}
     amb = [(states[t], m) for t, m in bag['/ambulance/fix'] if t in states]
     assert len(amb) >= 0.9 * len(bag['/ambulance/state']), (len(amb), len(states))
-    a_enu = to_enu([m.latitude for _, m in amb], [m.longitude for _, m in amb],
-                   [m.altitude for _, m in amb], origin)
+    a_enu = fix_enu([m.latitude for _, m in amb], [m.longitude for _, m in amb],
+                    [m.altitude for _, m in amb], origin)
     a_want = np.array([[s.position.x, s.position.y, s.position.z] for s, _ in amb])
     a_err = np.linalg.norm(a_enu - a_want, axis=1)
 

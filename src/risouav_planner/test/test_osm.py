@@ -9,6 +9,7 @@ ECEF -> ENU rotation in numpy), street edges with their speeds and directions; b
 import json
 import math
 
+from geo_oracle import to_enu
 import numpy as np
 import pytest
 from shapely.geometry import Polygon
@@ -27,20 +28,8 @@ def ll(x, y):
 
 
 def enu_independent(lon, lat):
-    """ENU (m) at (LAT0, LON0, 0) by pyproj's ECEF and the ECEF -> ENU rotation."""
-    from pyproj import Transformer
-    t = Transformer.from_crs('EPSG:4979', 'EPSG:4978', always_xy=True)
-    x, y, z = t.transform(np.asarray(lon, float), np.asarray(lat, float),
-                          np.zeros(np.shape(lon)))
-    x0, y0, z0 = t.transform(LON0, LAT0, 0.0)
-    phi, lam = math.radians(LAT0), math.radians(LON0)
-    rot = np.array([[-math.sin(lam), math.cos(lam), 0.0],
-                    [-math.sin(phi) * math.cos(lam), -math.sin(phi) * math.sin(lam),
-                     math.cos(phi)],
-                    [math.cos(phi) * math.cos(lam), math.cos(phi) * math.sin(lam),
-                     math.sin(phi)]])
-    d = np.stack([np.asarray(x) - x0, np.asarray(y) - y0, np.asarray(z) - z0], axis=-1)
-    return d @ rot.T
+    """ENU (m) at (LAT0, LON0, 0) by the tests' own ECEF construction."""
+    return to_enu(lat, lon, 0.0, (LAT0, LON0, 0.0))
 
 
 class Osm:

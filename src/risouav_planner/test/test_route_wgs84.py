@@ -11,9 +11,9 @@ import math
 import pathlib
 import shutil
 
+from geo_oracle import to_enu, to_geodetic
 import numpy as np
 import pytest
-from pyproj import Transformer
 from risouav_planner.errors import RisouavError
 from risouav_planner.route import load_route_file
 from risouav_planner.scenario import load_scenario
@@ -42,34 +42,13 @@ def scenario(tmp_path_factory):
 
 
 def enu_independent(lat, lon, h, origin=ORIGIN):
-    """ENU (m) of WGS84 points: PROJ's ECEF, then the ENU rotation at the origin."""
-    ecef = Transformer.from_crs('EPSG:4979', 'EPSG:4978', always_xy=True)
-    x, y, z = ecef.transform(np.asarray(lon, float), np.asarray(lat, float),
-                             np.asarray(h, float))
-    x0, y0, z0 = ecef.transform(origin[1], origin[0], origin[2])
-    phi, lam = math.radians(origin[0]), math.radians(origin[1])
-    rot = np.array([[-math.sin(lam), math.cos(lam), 0.0],
-                    [-math.sin(phi) * math.cos(lam), -math.sin(phi) * math.sin(lam),
-                     math.cos(phi)],
-                    [math.cos(phi) * math.cos(lam), math.cos(phi) * math.sin(lam),
-                     math.sin(phi)]])
-    d = np.stack([np.asarray(x) - x0, np.asarray(y) - y0, np.asarray(z) - z0], axis=-1)
-    return d @ rot.T
+    """ENU (m) of WGS84 points by the tests' own ECEF construction."""
+    return to_enu(lat, lon, h, origin)
 
 
 def geodetic_independent(enu, origin=ORIGIN):
-    """WGS84 (lat, lon, h) of ENU points: the inverse rotation, then PROJ's ECEF inverse."""
-    phi, lam = math.radians(origin[0]), math.radians(origin[1])
-    rot = np.array([[-math.sin(lam), math.cos(lam), 0.0],
-                    [-math.sin(phi) * math.cos(lam), -math.sin(phi) * math.sin(lam),
-                     math.cos(phi)],
-                    [math.cos(phi) * math.cos(lam), math.cos(phi) * math.sin(lam),
-                     math.sin(phi)]])
-    ecef = Transformer.from_crs('EPSG:4979', 'EPSG:4978', always_xy=True)
-    x0, y0, z0 = ecef.transform(origin[1], origin[0], origin[2])
-    d = np.asarray(enu, float) @ rot + [x0, y0, z0]
-    lon, lat, h = ecef.transform(d[..., 0], d[..., 1], d[..., 2], direction='INVERSE')
-    return np.stack([lat, lon, h], axis=-1)
+    """WGS84 (lat, lon, h) of ENU points by the tests' own ECEF construction."""
+    return to_geodetic(enu, origin)
 
 
 # ENU vertices of a route inside the map (a street corner route) and their WGS84 positions
