@@ -44,7 +44,7 @@ def _route(ns):
     src = osm.parse_latlon(ns.src, '--from')
     dst = osm.parse_latlon(ns.dst, '--to')
     if src == dst:
-        raise RisouavError('--from and --to are the same point', 'risouav route')
+        raise RisouavError('they are the same point', '--from and --to')
     if ns.speed is not None and not (math.isfinite(ns.speed) and ns.speed > 0):
         raise RisouavError(f'expected a positive number of m/s, got {ns.speed}', '--speed')
     directory = pathlib.Path(ns.scenario)
@@ -60,7 +60,7 @@ def _route(ns):
     b = frame.to_enu(dst[0], dst[1], scenario.origin.alt)[:2]
     pts, times, path, tol = streets.street_route(
         graph, a, b, scenario.planner.sphere_radius, scenario.limits.v_max, ns.speed,
-        world=scenario.world, mt_height=scenario.mt_height, where='risouav route')
+        world=scenario.world, mt_height=scenario.mt_height, where='street graph')
     legs = np.hypot(*np.diff(pts, axis=0).T)
     summary = {'length_m': path.length, 'time_s': float(np.sum(times)), 'points': len(pts),
                'legs_m': (float(legs.min()), float(legs.max())),
