@@ -41,12 +41,18 @@ def test_echo_hz_and_param_get_on_a_flying_mission(launch, test_node, tmp_path):
     graph = start_graph(launch, tmp_path)
     wait_ready(graph)
     fly(test_node, obs, 2.0)
+
+    def staggered(item):   # participants created in one instant can race for an id
+        i, command = item
+        time.sleep(1.5 * i)
+        return risouav(*command)
+
     t0 = time.monotonic()
     with ThreadPoolExecutor(max_workers=3) as pool:
-        echo, hz, param = pool.map(lambda c: risouav(*c), [
+        echo, hz, param = pool.map(staggered, enumerate([
             ('topic', 'echo', '/mission_status', '--once', '--spin-time', 20),
             ('topic', 'hz', '/setpoint', '--duration', HZ_WINDOW_S, '--spin-time', 20),
-            ('param', 'get', '/mavlink_bridge', 'setpoint_rate', '--spin-time', 20)])
+            ('param', 'get', '/mavlink_bridge', 'setpoint_rate', '--spin-time', 20)]))
     t1 = time.monotonic()
 
     # echo: one YAML document, the latched status the test node holds too

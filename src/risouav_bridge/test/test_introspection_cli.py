@@ -129,16 +129,29 @@ def fails(*args, **kw):
     return p.stderr
 
 
-def ok_all(*commands):
-    """Run several succeeding commands at once (each mostly waits for discovery)."""
+# Commands run side by side start STAGGER_S apart: DDS participants created in the same
+# instant on one host can race for one participant id, and the loser may then never be
+# discovered (seen twice in CI: one of three simultaneous `topic echo` saw no topic in 20 s)
+STAGGER_S = 1.5
+
+
+def _staggered(run, commands):
+    def one(item):
+        i, command = item
+        time.sleep(STAGGER_S * i)
+        return run(*command)
     with ThreadPoolExecutor(max_workers=4) as pool:
-        return list(pool.map(lambda c: ok(*c), commands))
+        return list(pool.map(one, enumerate(commands)))
+
+
+def ok_all(*commands):
+    """Run several succeeding commands side by side (each mostly waits for discovery)."""
+    return _staggered(ok, commands)
 
 
 def fails_all(*commands):
-    """Run several failing commands at once; return their stderr."""
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        return list(pool.map(lambda c: fails(*c), commands))
+    """Run several failing commands side by side; return their stderr."""
+    return _staggered(fails, commands)
 
 
 def documents(out):

@@ -77,8 +77,11 @@ def test_processes_run_output_is_collected_and_shutdown_escalates(tmp_path):
             time.sleep(0.1)
         """))
     polite = tmp_path / 'polite.py'
+    # SIGINT's handler set here: a child inherits an ignored SIGINT from a shell's background
+    # job (Python then leaves it ignored), and a node sets its own (rclpy does)
     polite.write_text(textwrap.dedent("""
-        import time
+        import signal, time
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
             print('polite up', flush=True)
             while True:
@@ -141,8 +144,13 @@ def test_respawn_restarts_after_delay_until_shutdown(tmp_path):
     assert spec.respawn and spec.respawn_delay == 1.0 and not once.respawn
     launch = Launch(LaunchDescription(path, {'again': 'true'}), echo=False).start(only={'brief'})
     try:
+        def started():   # runs that wrote their start (a respawn counts before it writes)
+            return len(starts.read_text().split()) if starts.exists() else 0
+
+        # stop while a run is up: the next start is >= 1.3 s away (0.3 s run, 1 s delay)
         wait = time.monotonic() + 60
-        while launch.respawns.get('brief', 0) < 2 and time.monotonic() < wait:
+        while not (launch.respawns.get('brief', 0) >= 2 and
+                   started() == launch.respawns['brief'] + 1) and time.monotonic() < wait:
             time.sleep(0.05)
         assert launch.respawns.get('brief', 0) >= 2, launch.respawns
     finally:
