@@ -117,6 +117,12 @@ def ok(*args, **kw):
     if tuple(args[:2]) in ONE_NAME and '--spin-time' not in args:
         args = args + ('--spin-time', 20)
     p = risouav(*args, **kw)
+    if p.returncode == 1 and 'Could not determine the type' in p.stderr:
+        # one fresh process more: in full-suite runs one CLI participant of a test (always
+        # the same one, never when the file runs alone) did not discover the target in 20 s
+        # while its siblings did; a broken command fails again
+        print(f'{args}: not discovered, once more: {p.stderr.strip()}')
+        p = risouav(*args, **kw)
     assert p.returncode == 0, f'{args}: rc {p.returncode}\n{p.stdout}\n{p.stderr}'
     return p.stdout
 
@@ -202,9 +208,9 @@ def test_topic_echo_yaml_parses_back_to_what_was_published(target):
 
 
 def test_topic_echo_field_and_no_arr(target):
-    outs = ok_all(('topic', 'echo', '/itest/pose', '--once', '--field', 'pose.position'),
-                  ('topic', 'echo', '/itest/array', '--once', '--field', 'data'),
-                  ('topic', 'echo', '/itest/array', '--once', '--no-arr'))
+    outs = [ok('topic', 'echo', '/itest/pose', '--once', '--field', 'pose.position'),
+            ok('topic', 'echo', '/itest/array', '--once', '--field', 'data'),
+            ok('topic', 'echo', '/itest/array', '--once', '--no-arr')]
     (position,), (data,), (msg,) = map(documents, outs)
     assert position == POSITION
     assert data == ARRAY
