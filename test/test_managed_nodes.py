@@ -1,6 +1,10 @@
 """
 A managed node with real rclpy, driven over lifecycle_msgs directly (no lifecycle manager).
 
+It runs with the end-to-end tests, after the introspection tests: run before them in one
+pytest process it left the CLI tests' in-process target partly undiscoverable by new
+participants (3 of 3 runs; without it 1 of 1 passed; the mechanism is not known).
+
 route_listener runs as its own process with autostart false. The test node calls its
 /route_listener/change_state and get_state services itself, offers routes on route_in at 5 Hz
 from a plain rclpy publisher and counts what a plain rclpy subscriber gets on /route: nothing
