@@ -3,9 +3,9 @@ Georeferenced flight: PX4's map projection, the sim's global position and the br
 
 Every expected value comes from outside the code under test: PROJ's spherical azimuthal
 equidistant projection (+proj=aeqd +R=6371000, PX4's model), PROJ's geocentric CRS with the
-ECEF -> ENU rotation written out here (the exact frame), closed forms (radii of curvature) and
-sensor_msgs' own constants. The node tests run the real risouav_sim and mavlink_bridge
-processes (hold `flock /tmp/risouav_e2e.lock`).
+ECEF -> ENU rotation written out in test/geo_oracle (the exact frame), closed forms (radii
+of curvature) and sensor_msgs' own constants. The node tests run the real risouav_sim and
+mavlink_bridge processes (hold `flock /tmp/risouav_e2e.lock`).
 """
 
 import math
@@ -15,6 +15,7 @@ import shutil
 import sys
 import types
 
+from geo_oracle import to_enu, to_geodetic
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 from pyproj import Transformer
@@ -32,34 +33,14 @@ A, F = 6378137.0, 1 / 298.257223563
 E2 = F * (2 - F)
 
 
-def rotation(origin):
-    """ECEF -> ENU rotation at an origin (lat, lon deg)."""
-    phi, lam = math.radians(origin[0]), math.radians(origin[1])
-    return np.array([[-math.sin(lam), math.cos(lam), 0.0],
-                     [-math.sin(phi) * math.cos(lam), -math.sin(phi) * math.sin(lam),
-                      math.cos(phi)],
-                     [math.cos(phi) * math.cos(lam), math.cos(phi) * math.sin(lam),
-                      math.sin(phi)]])
-
-
-ECEF = Transformer.from_crs('EPSG:4979', 'EPSG:4978', always_xy=True)
-
-
 def enu_independent(lat, lon, h, origin=ORIGIN):
-    """ENU (m) of WGS84 points through PROJ's ECEF and the rotation above."""
-    x, y, z = ECEF.transform(np.asarray(lon, float), np.asarray(lat, float),
-                             np.asarray(h, float))
-    o = ECEF.transform(origin[1], origin[0], origin[2])
-    d = np.stack([np.asarray(x) - o[0], np.asarray(y) - o[1], np.asarray(z) - o[2]], axis=-1)
-    return d @ rotation(origin).T
+    """ENU (m) of WGS84 points through PROJ's ECEF and the rotation (test/geo_oracle)."""
+    return to_enu(lat, lon, h, origin)
 
 
 def geodetic_independent(enu, origin=ORIGIN):
     """WGS84 (lat, lon, h) of ENU points (the inverse of enu_independent)."""
-    d = np.asarray(enu, float) @ rotation(origin) + ECEF.transform(origin[1], origin[0],
-                                                                   origin[2])
-    lon, lat, h = ECEF.transform(d[..., 0], d[..., 1], d[..., 2], direction='INVERSE')
-    return np.stack([lat, lon, h], axis=-1)
+    return to_geodetic(enu, origin)
 
 
 def scenario_with_origin(directory, origin=ORIGIN):
