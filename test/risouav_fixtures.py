@@ -10,6 +10,12 @@ import pytest
 
 _counter = itertools.count()
 
+# Issue 17: end-to-end missions run on /clock at this many times real time (risouav mission
+# --speed); RISOUAV_TEST_SPEED=real runs them in real time, as a user without --speed does.
+_SPEED = os.environ.get('RISOUAV_TEST_SPEED', '2')
+MISSION_SPEED = 1.0 if _SPEED == 'real' else float(_SPEED)
+SPEED_ARGS = [] if _SPEED == 'real' else ['--speed', _SPEED]
+
 
 def allocate_domain_id():
     """Pick a ROS_DOMAIN_ID in 1..100 unlikely to clash with parallel runs or other tests."""

@@ -23,7 +23,7 @@ PACKAGES = ('risouav_planner', 'risouav_beamformer', 'risouav_bridge')
 APPLICATION = ('risouav_bridge.cli', 'risouav_bridge.mission.runner',
                'risouav_planner.plan_cli', 'risouav_planner.testing')
 ROS = ('risouav_planner.ros', 'risouav_bridge.log.replay', 'risouav_bridge.log.reproduce',
-       'risouav_bridge.run.introspect')
+       'risouav_bridge.run.introspect', 'risouav_bridge.sim.clock', 'risouav_bridge.sim.main')
 
 CHILD = r'''
 import importlib

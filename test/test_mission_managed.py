@@ -16,6 +16,7 @@ from launch_testing_risouav import stop_process_group
 from mission_graph import SCENARIO
 import numpy as np
 import pytest
+from risouav_fixtures import SPEED_ARGS
 
 pytestmark = pytest.mark.e2e
 KILL_AT = 12.0
@@ -23,8 +24,8 @@ KILL_AT = 12.0
 
 def test_managed_mission_takes_the_graph_down_when_a_node_dies(tmp_path, ros_domain):
     out = tmp_path / 'mission'
-    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', '--managed',
-           '--kill-node', 'receding_horizon', '--kill-at', str(KILL_AT)]
+    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', *SPEED_ARGS,
+           '--managed',           '--kill-node', 'receding_horizon', '--kill-at', str(KILL_AT)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:

@@ -46,6 +46,14 @@ launch:
 - arg: {name: managed, default: "false"}
 - arg: {name: bond_timeout, default: "4.0"}
 - arg: {name: hold_before_land, default: "5.0"}
+# Sim time (issue 17): use_sim_time:=true puts every node on /clock, which risouav_sim
+# publishes from its physics time, run speed times faster than real time; every period and
+# timeout of the graph is then sim time. Default: real time, no /clock.
+- arg: {name: use_sim_time, default: "false"}
+- arg: {name: speed, default: "1.0"}
+# /clock messages per s of sim time (the resolution of every sim-time timer); each node pays
+# for each message it takes, so fewer at high speed.
+- arg: {name: clock_rate, default: "25.0"}
 
 - executable:
     name: fault_proxy
@@ -54,7 +62,7 @@ launch:
 
 - executable:
     name: risouav_sim
-    cmd: "risouav_sim --connection $(var vehicle_connection) --scenario $(var scenario) --seed $(var seed) --signing-key-file '$(var signing_key)' --airframe $(var airframe) $(var sim_args)"
+    cmd: "risouav_sim --connection $(var vehicle_connection) --scenario $(var scenario) --seed $(var seed) --signing-key-file '$(var signing_key)' --airframe $(var airframe) --speed-factor $(var speed) --clock $(var use_sim_time) --clock-rate $(var clock_rate) $(var sim_args)"
 
 - node:
     pkg: risouav_bridge
@@ -64,6 +72,7 @@ launch:
     respawn_delay: "$(var respawn_delay)"
     param:
     - {from: "$(find-pkg-share risouav_bridge)/config/bridge.yaml"}
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: connection, value: "$(var bridge_connection)"}
     - {name: signing_key_file, value: "'$(var signing_key)'"}
     - {name: command_key_file, value: "'$(var command_key_file)'"}
@@ -77,6 +86,7 @@ launch:
     exec: mission_executive
     name: mission_executive
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: scenario, value: "$(var scenario)"}
 
 - node:
@@ -84,6 +94,7 @@ launch:
     exec: ambulance
     name: ambulance
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: route_key_file, value: "'$(var route_key_file)'"}
     - {name: late_factor, value: "$(var late_factor)"}
@@ -100,6 +111,7 @@ launch:
     respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: route_key_file, value: "'$(var route_key_file)'"}
@@ -113,6 +125,7 @@ launch:
     respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
@@ -124,6 +137,7 @@ launch:
     respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
@@ -135,6 +149,7 @@ launch:
     respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: autostart, value: "$(not $(var managed))"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: seed, value: "$(var seed)"}
@@ -147,6 +162,7 @@ launch:
     name: lifecycle_manager
     if: "$(var managed)"
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: bond_timeout, value: "$(var bond_timeout)"}
     - {name: hold_before_land, value: "$(var hold_before_land)"}
 
@@ -161,6 +177,7 @@ launch:
     name: scene_publisher
     if: "$(var scene)"
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: scenario, value: "$(var scenario)"}
     - {name: foxglove_port, value: "$(var foxglove_port)"}
 
@@ -169,5 +186,6 @@ launch:
     exec: mcap_recorder
     name: mcap_recorder
     param:
+    - {name: use_sim_time, value: "$(var use_sim_time)"}
     - {name: output, value: "$(var record)"}
     ros_args: "$(var record_args)"

@@ -28,6 +28,7 @@ from test_bridge_helpers import (  # noqa: E402, F401, I100
 
 from risouav_bridge.mavlink import px4  # noqa: E402
 from risouav_bridge.mavlink.link import MavlinkLink  # noqa: E402
+from risouav_fixtures import SPEED_ARGS  # noqa: E402
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..', '..'))
 IFLAG_SIGNED = 0x01
@@ -98,7 +99,7 @@ def test_mission_signs_every_frame_both_ways(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(unique_domain()),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
     proc = subprocess.run(['risouav', 'mission', os.path.join(ROOT, 'maps', 'dense_urban'),
-                           '--out', str(out)], env=env, stdout=subprocess.PIPE,
+                           '--out', str(out), *SPEED_ARGS], env=env, stdout=subprocess.PIPE,
                           stderr=subprocess.STDOUT, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-5000:]
     report = json.loads((out / 'mission.json').read_text())

@@ -114,3 +114,28 @@ def test_selection_remap_and_qos_rules(tmp_path):
     assert latched['depth'] == 1 and latched['durability'] == 'transient_local'
     mixed = replay_qos([default_qos(), default_qos(reliability='best_effort')])
     assert mixed['reliability'] == 'reliable' and mixed['depth'] == 1000
+
+
+def test_publish_times_of_a_sim_time_mission_go_onto_its_recorded_clock():
+    """A --speed 4 recording: wall publish times map to the /clock value of that instant."""
+    from rosgraph_msgs.msg import Clock
+    from risouav_bridge.log.mcap_io import ChannelInfo
+    from risouav_bridge.log.replay import on_recorded_clock
+
+    def channel(topic):
+        return ChannelInfo(1, topic, '', 'cdr', 'ros2msg', '', {})
+    wall0, sim0, speed = 1_700_000_000_000_000_000, 1_600_000_000_000_000_000, 4
+    clock = []
+    for k in range(200):   # /clock every 2.5 ms of wall time: 10 ms of sim time
+        wall = wall0 + k * 2_500_000
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(sim0 + (wall - wall0) * speed, 10 ** 9)
+        clock.append(Record(channel('/clock'), wall, wall, k, serialize_message(msg)))
+    walls = [wall0 + 1_234_567, wall0 + 250_000_000, wall0 + 497_000_001]
+    records = [Record(channel('/vehicle_state'), w + 10 ** 6, w, i, b'')
+               for i, w in enumerate(walls)]
+    mapped = on_recorded_clock(records, clock)
+    # the closed form of a clock that runs 4x from (wall0, sim0)
+    assert [r.publish_time for r in mapped] == [sim0 + (w - wall0) * speed for w in walls]
+    assert [r.log_time for r in mapped] == [r.log_time for r in records]   # untouched
+    assert on_recorded_clock(records, []) is records    # a real-time recording: as it was

@@ -11,8 +11,10 @@ replayed up to the damage, then the error (with its byte offset) is printed and 
 is 2. The command line (`risouav replay FILE`) is risouav_bridge.cli.replay.
 """
 
+import dataclasses
 import time
 
+import numpy as np
 from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
                        ReliabilityPolicy)
@@ -53,6 +55,42 @@ def parse_remaps(items):
 
 # the time a record is played at: when the recorder received it, or when it was published
 ORDERS = {'receive': lambda r: r.log_time, 'publish': lambda r: r.publish_time or r.log_time}
+
+
+def on_recorded_clock(records, clock_records):
+    """
+    Return the records with publish times on the recorded /clock (a sim-time mission's time).
+
+    A mission flown with `risouav mission --speed F` stamps its messages in sim time (the
+    /clock risouav_sim publishes), while DDS publish times are wall time. Each /clock message
+    was recorded with its own wall publish time: interpolating between them maps any wall
+    publish time onto sim time, monotonically (the order of the records is kept). Without
+    /clock records (a real-time recording, stamps on the system clock) the records are
+    returned unchanged.
+    """
+    pairs = sorted((r.publish_time, _clock_ns(r.data)) for r in clock_records
+                   if r.publish_time)
+    if len(pairs) < 2:
+        return records
+    # relative to the first pair: ns since 1970 are beyond float64's 53 bits
+    w0, s0 = pairs[0]
+    wall = np.array([p[0] - w0 for p in pairs], dtype=np.float64)
+    sim = np.array([p[1] - s0 for p in pairs], dtype=np.float64)
+    pub = np.array([(r.publish_time or r.log_time) - w0 for r in records], dtype=np.float64)
+    mapped = np.interp(pub, wall, sim)
+    # outside the recorded clock: extrapolated at its mean rate
+    rate = (sim[-1] - sim[0]) / max(wall[-1] - wall[0], 1.0)
+    mapped = np.where(pub < wall[0], sim[0] - (wall[0] - pub) * rate, mapped)
+    mapped = np.where(pub > wall[-1], sim[-1] + (pub - wall[-1]) * rate, mapped)
+    return [dataclasses.replace(r, publish_time=s0 + int(round(t)))
+            for r, t in zip(records, mapped)]
+
+
+def _clock_ns(data):
+    """Return the ns of a CDR rosgraph_msgs/Clock (int32 sec, uint32 nanosec after the header)."""
+    sec = int.from_bytes(data[4:8], 'little' if data[1] == 1 else 'big', signed=True)
+    nanosec = int.from_bytes(data[8:12], 'little' if data[1] == 1 else 'big')
+    return sec * 1_000_000_000 + nanosec
 
 
 def select(records, start, duration, order='receive'):

@@ -38,8 +38,8 @@ from rosgraph_msgs.msg import Clock
 
 from risouav_bridge.log.decode import decoded_topic, Decoder
 from risouav_bridge.log.mcap_io import read_log
-from risouav_bridge.log.replay import (create_publishers, ORDERS, play, select,
-                                       wait_for_subscribers)
+from risouav_bridge.log.replay import (create_publishers, on_recorded_clock, ORDERS, play,
+                                       select, wait_for_subscribers)
 from risouav_bridge.run.launcher import Launch, launch_file_path, LaunchDescription
 
 INPUTS = ('/ambulance/route', '/ambulance/state', '/vehicle_state')
@@ -180,8 +180,12 @@ def _play_inputs(log, graph, rate, end, say):
 def reproduce(path, scenario, seed=None, rate=1.0, out=None, tolerance=0.0, echo=False):
     """Run the reproduction; return the report (also written to OUT/reproduce.json)."""
     t_start = time.monotonic()
-    log = read_log(path, INPUTS + ('/setpoint', '/tube_path'))
+    log = read_log(path, INPUTS + ('/setpoint', '/tube_path', '/clock'))
     _check_log(log, path)
+    # a mission on sim time (--speed): publish times onto its /clock, the time of its stamps
+    clock = [r for r in log.records if r.channel.topic == '/clock']
+    log.records = on_recorded_clock([r for r in log.records if r.channel.topic != '/clock'],
+                                    clock)
     recorded_tubes = decoded_topic(log, '/tube_path')
     arrival = _arrival(log)
     end_ns = end_stamp = None

@@ -52,6 +52,9 @@ With `resume_after_failsafe` false every FAILSAFE is final (restart with ~/start
 Where the scenario has an `origin`, the node also publishes sensor_msgs/NavSatFix on
 `uav/fix` (each GLOBAL_POSITION_INT, stamped on receipt, frame `uav`) and `ambulance/fix`
 (each ambulance/state through the origin, its stamp, frame `ambulance`); see mavlink.navsat.
+
+Every period and timeout above is on the node's time (ros.clock.NodeTime): sim time on /clock
+with `use_sim_time`, else the steady clock; nothing is taken from the vehicle before /clock ticks.
 """
 
 import math
@@ -68,6 +71,7 @@ from risouav_planner.auth import CommandVerifier, load_key, Verifier
 from risouav_planner.errors import RisouavError
 from risouav_planner.geo import EnuFrame
 from risouav_planner.ros import Diagnostics, LATCHED_QOS, PublisherGuard, run_node
+from risouav_planner.ros.clock import NodeTime
 from risouav_planner.scenario import load_scenario
 from sensor_msgs.msg import NavSatFix
 from std_srvs.srv import Trigger
@@ -178,7 +182,10 @@ class MavlinkBridge(Node):
         self._lock = threading.RLock()
         self._counters = {'link_losses': 0, 'handler_errors': 0, 'raw_not_published': 0,
                           'targets_refused': 0}
-        self._t0 = time.monotonic()
+        self._t0 = time.monotonic()  # the companion's boot clock (time_boot_ms): wall, not sim
+        self._time = NodeTime(self)  # the mission's time: /clock with use_sim_time
+        if self._time.simulated:
+            self._counters['before_clock'] = 0  # vehicle messages, setpoints, requests ignored
         self._started = False
         self._last_status = None
         self._transitions_published = 0
@@ -263,8 +270,13 @@ class MavlinkBridge(Node):
 
     def _request(self, method, source=''):
         """Run a sequence request (start, hold, land) now; log it, publish the status."""
+        if not self._time.started():
+            self._counters['before_clock'] += 1
+            ok, message = False, 'no /clock yet (use_sim_time): try again when the sim runs'
+            self.get_logger().warn(f'{source}{method.__name__}: {message}')
+            return ok, message
         with self._lock:
-            ok, message = method(time.monotonic(), self._vehicle)
+            ok, message = method(self._time.now(), self._vehicle)
         self.get_logger().info(f'{source}{method.__name__}: {message}')
         self._publish_status(force=True)
         return ok, message
@@ -311,13 +323,18 @@ class MavlinkBridge(Node):
             self._p['target_system'], self._p['target_component'], command, 0, *params))
         self.get_logger().info(f'sent command {command} params {params[:3]}')
 
+    def _is_running(self):
+        return self._running
+
     def _stream_loop(self):
-        """Setpoint timer: absolute deadlines at setpoint_rate; also HEARTBEAT and sequence."""
+        """Setpoint timer: absolute deadlines at setpoint_rate on the node's time; HEARTBEAT."""
         period = 1.0 / self._p['setpoint_rate']
-        next_tick = time.monotonic()
+        if not self._time.wait_started(self._is_running):
+            return  # shut down before /clock ticked
+        next_tick = self._time.now()
         next_heartbeat = next_tick
         while self._running:
-            now = time.monotonic()
+            now = self._time.now()
             if now >= next_heartbeat:
                 self._link.send(self._link.mav.heartbeat_encode(
                     px4.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, px4.MAV_STATE_ACTIVE))
@@ -331,11 +348,11 @@ class MavlinkBridge(Node):
                 self._counters['handler_errors'] += 1
                 self.get_logger().error(f'stream tick failed: {exc}', throttle_duration_sec=5.0)
             next_tick += period
-            delay = next_tick - time.monotonic()
+            delay = next_tick - self._time.now()
             if delay < -period:  # fell far behind: do not burst to catch up
-                next_tick = time.monotonic()
+                next_tick = self._time.now()
             elif delay > 0:
-                time.sleep(delay)
+                self._time.sleep_until(next_tick, self._is_running)
 
     def _tick(self, now):
         v = self._vehicle
@@ -361,7 +378,10 @@ class MavlinkBridge(Node):
     # ---- ROS in ----------------------------------------------------------------------------
 
     def _on_setpoint(self, msg):
-        now = time.monotonic()
+        if not self._time.started():  # no time to stamp it with: it would be stale at once
+            self._counters['before_clock'] += 1
+            return
+        now = self._time.now()
         vel = [msg.velocity.x, msg.velocity.y, msg.velocity.z]
         with self._lock:
             pos = [msg.position.x, msg.position.y, msg.position.z]
@@ -403,7 +423,10 @@ class MavlinkBridge(Node):
         return not self._running or not self.context.ok()
 
     def _handle(self, msg):
-        now = time.monotonic()
+        if not self._time.started():  # its times (0) would read as ages of decades at the tick
+            self._counters['before_clock'] += 1
+            return
+        now = self._time.now()
         with self._lock:
             events = self._telemetry.observe(msg, now)
             for kind, value in events:
@@ -531,6 +554,7 @@ class MavlinkBridge(Node):
         self._running = False
         for thread in (self._rx, self._tx):
             thread.join(timeout=2.0)
+        self._time.close()
         self._link.close()
         super().destroy_node()
 

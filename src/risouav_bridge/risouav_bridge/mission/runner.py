@@ -20,6 +20,10 @@ route's end the vehicle was in OFFBOARD with the bridge FOLLOWING and every FAIL
 the route (from the bridge's mission_status) was resumed; else `not_completed_because` says
 why. --link-cut-at S --link-cut-for D cuts the link at the fault proxy S s after the ambulance
 was started (the runner signals the proxy, SIGUSR1 then SIGUSR2, on its own clock).
+--speed F runs the graph on /clock (use_sim_time), published by risouav_sim from its physics
+time at F times real time: the monitor samples, and schedules faults, on that clock too, and
+mission.json's `clock` says the speed the machine kept. Timeouts of the runner itself (waits
+for a process, a service, the result) stay wall time: they only catch a hang.
 The command line is risouav_bridge.cli.mission.
 """
 
@@ -63,8 +67,8 @@ TRACK_COLUMNS = ['t', 'x', 'y', 'z', 'yaw', 'mt_x', 'mt_y', 'bs', 'los_bsru', 'l
 class MissionMonitor(BackgroundNode):
     """An rclpy node that watches the graph from outside and drives the mission's services."""
 
-    def __init__(self, context, sample_rate=10.0, stop=None):
-        super().__init__(context, 'mission_monitor')
+    def __init__(self, context, sample_rate=10.0, stop=None, use_sim_time=False):
+        super().__init__(context, 'mission_monitor', use_sim_time)
         self.lock = threading.Lock()
         self.stop = stop or StopRequest()
         self.status = None  # the bridge's last MissionStatus
@@ -77,6 +81,7 @@ class MissionMonitor(BackgroundNode):
         self.rows = []
         self.sampling = False
         self.t0 = None
+        self.wall_t0 = None  # time.monotonic() at t0: the speed the graph kept
         n = self.node
         n.create_subscription(VehicleState, 'vehicle_state', self._set('vehicle'), 10)
         n.create_subscription(AmbulanceState, 'ambulance/state', self._set('ambulance'), 10)
@@ -163,8 +168,20 @@ class MissionMonitor(BackgroundNode):
         return cb
 
     def now(self):
-        """Monitor clock in seconds."""
+        """Monitor clock in seconds (ROS time: sim time on /clock with --speed)."""
         return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def at(self, t, fn):
+        """Run fn once (on the monitor's thread) when the monitor clock reaches t."""
+        timers = []
+
+        def fire():
+            if self.now() < t:
+                return
+            timers[0].cancel()
+            fn()
+        timers.append(self.node.create_timer(max(1e-3, t - self.now()), fire))
+        return timers[0]
 
     def _sample(self):
         with self.lock:
@@ -286,6 +303,13 @@ def run_mission(ns, stop=None):
             'ambulance_delay': str(ns.delay), 'stop_at': str(ns.stop_at),
             'stop_duration': str(ns.stop_duration), 'speed_noise': str(ns.speed_noise)}
     args['airframe'] = getattr(ns, 'airframe', 'heading')  # risouav_sim --airframe
+    speed = _speed(ns)
+    if _sim_time(ns):
+        # every node on /clock, published by risouav_sim at `speed` times real time
+        if ns.external_vehicle:
+            raise MissionError('--speed needs the simulated vehicle (its physics time is '
+                               'the /clock of the graph), not --external-vehicle')
+        args.update(use_sim_time='true', speed=repr(speed))
     args['phase_mode'] = getattr(ns, 'phase_mode', 'exact')  # beamformer phase_mode
     if getattr(ns, 'managed', False):
         args['managed'] = 'true'   # lifecycle_manager: ordered bring-up, safe take-down
@@ -311,9 +335,10 @@ def run_mission(ns, stop=None):
     if ns.link_loss is not None or ns.link_latency or ns.link_jitter or \
             ns.link_cut_at is not None:
         proxy_port = free_udp_port()
+        # the proxy delays in wall time: --link-latency and --link-jitter are mission (sim) s
         args.update(fault_proxy='true', proxy_port=str(proxy_port),
-                    link_loss=str(ns.link_loss or 0.0), link_latency=str(ns.link_latency),
-                    link_jitter=str(ns.link_jitter),
+                    link_loss=str(ns.link_loss or 0.0), link_latency=repr(ns.link_latency / speed),
+                    link_jitter=repr(ns.link_jitter / speed),
                     vehicle_connection=f'udpout:127.0.0.1:{proxy_port}')
     log = open(os.path.join(ns.out, 'launch.log'), 'w')
     log_lock = threading.Lock()
@@ -345,7 +370,7 @@ def run_mission(ns, stop=None):
         print(f'mission on {scenario.name}: starting {len(desc.processes)} processes '
               f'(log: {log.name})', flush=True)
         launch.start()
-        monitor = MissionMonitor(context, stop=stop)
+        monitor = MissionMonitor(context, stop=stop, use_sim_time=_sim_time(ns))
         deadline = time.monotonic() + ns.ready_timeout
         for name, proc in launch.processes.items():
             while proc.wait_for_output('ready', 0.5) is None:
@@ -421,6 +446,28 @@ def run_mission(ns, stop=None):
     return report
 
 
+def _speed(ns):
+    """Return the --speed factor (1.0 without it)."""
+    speed = getattr(ns, 'speed', None)
+    return 1.0 if speed is None else float(speed)
+
+
+def _sim_time(ns):
+    """Tell whether the graph runs on /clock (--speed given, 1 included)."""
+    return getattr(ns, 'speed', None) is not None
+
+
+def _clock_report(ns, mission_s, wall_s):
+    """Return mission.json's `clock`: the time base and the speed kept over the route."""
+    kept = mission_s / wall_s if wall_s > 0 else float('nan')
+    out = {'use_sim_time': _sim_time(ns), 'speed': _speed(ns), 'route_s': round(mission_s, 3),
+           'route_wall_s': round(wall_s, 3), 'speed_kept': round(kept, 3)}
+    if _sim_time(ns) and kept < 0.9 * _speed(ns):
+        out['note'] = (f'the machine kept {kept:.2f}x of the {_speed(ns):g}x asked: the whole '
+                       'graph ran slower alike (one clock), not the vehicle alone')
+    return out
+
+
 def _fresh_key(out_dir, name):
     """Write a new private key file DIR/keys/NAME for one mission (the last one replaced)."""
     keys = os.path.join(os.path.abspath(out_dir), 'keys')
@@ -437,7 +484,7 @@ def _on_ground(m):
 
 
 def _schedule_faults(ns, launch, monitor, report):
-    """Timers for --link-cut-at/--link-cut-for and --kill-node/--kill-at, from t0 (now)."""
+    """Timers for --link-cut-at/-for, --estimate-fault-at and --kill-node/--kill-at, from t0."""
     def act(what, fn):
         def run():
             fn()
@@ -460,11 +507,8 @@ def _schedule_faults(ns, launch, monitor, report):
     if ns.kill_node:
         plan.append((ns.kill_at, act(f'SIGKILL {ns.kill_node}',
                                      lambda: launch[ns.kill_node].signal(signal.SIGKILL))))
-    timers = [threading.Timer(max(0.0, at), fn) for at, fn in plan]
-    for timer in timers:
-        timer.daemon = True
-        timer.start()
-    return timers
+    # on the monitor clock: with --speed, S s after the ambulance start are sim seconds
+    return [monitor.at(monitor.t0 + at, fn) for at, fn in plan]
 
 
 def _fly(ns, launch, monitor, scenario, report, started, timers):
@@ -485,16 +529,18 @@ def _fly(ns, launch, monitor, scenario, report, started, timers):
         ns.land_timeout + 120.0  # the executive times its steps; this only catches a hang
     while True:
         monitor.check_stop()
-        now = time.monotonic()
+        now = monitor.now()  # mission time (sim time with --speed); deadlines are wall time
         with monitor.lock:
             fb, result, amb = monitor.feedback, monitor.result, monitor.ambulance
             state = fb.state if fb is not None else ''
             if state in ('START_AMBULANCE', 'FOLLOW') and monitor.t0 is None:
-                monitor.t0 = monitor.now()
+                monitor.t0, monitor.wall_t0 = now, time.monotonic()
                 monitor.sampling = True
                 timers.extend(_schedule_faults(ns, launch, monitor, report))
             if monitor.t0 is not None and settle is None and amb is not None and amb.finished:
-                report['route_end_t'] = monitor.now() - monitor.t0
+                report['route_end_t'] = now - monitor.t0
+                report['clock'] = _clock_report(ns, now - monitor.t0,
+                                                time.monotonic() - monitor.wall_t0)
                 settle = now + 1.0
             if (settle is not None and now >= settle) or result is not None:
                 monitor.sampling = False
@@ -536,6 +582,10 @@ def _fly(ns, launch, monitor, scenario, report, started, timers):
                       + ('; waiting for its respawn' if proc.spec.respawn else ''), flush=True)
             if getattr(ns, 'managed', False) and name in MANAGED_NODES:
                 continue    # the lifecycle manager takes the graph down (see above)
+            if name == 'risouav_sim' and _sim_time(ns):
+                report['dead_node'] = name
+                raise MissionError(f'risouav_sim died (exit code {proc.returncode}): it was '
+                                   'the clock of the graph (--speed), time stopped with it')
             if now - dead_since[name] > ns.dead_node_land_after or \
                     (name == 'mission_executive' and not proc.spec.respawn):
                 report['dead_node'] = name

@@ -23,6 +23,9 @@ import time
 
 import yaml
 
+# rmw's node name of an endpoint whose node is not known (yet)
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
 
 SPIN_HELP = ('seconds to wait for discovery (default {}); a command about one name stops '
              'waiting as soon as that name is seen')
@@ -499,6 +502,12 @@ class Graph:
         if not types:
             raise IntrospectError(f"Unknown topic '{topic}'")
         end = '\n\n' if verbose else '\n'
+        if verbose:
+            # an endpoint is discovered before its node's name (ros_discovery_info) arrives:
+            # wait for the names rather than print _NODE_NAME_UNKNOWN_ (bounded by spin_time)
+            self.wait_for(lambda: UNKNOWN_NODE not in {
+                i.node_name for i in self.node.get_publishers_info_by_topic(topic)
+                + self.node.get_subscriptions_info_by_topic(topic)})
         out = ['Type: ' + (types[0] if len(types) == 1 else str(types)) + end]
         out.append(f'Publisher count: {self.node.count_publishers(topic)}' + end)
         if verbose:

@@ -1,11 +1,13 @@
 """
-risouav_sim: a simulated PX4-style multicopter behind a MAVLink 2 endpoint (no rclpy).
+risouav_sim: a simulated PX4-style multicopter behind a MAVLink 2 endpoint.
 
 The airframe flies the paper's model, eq. (1), within the limits of eq. (14) (sim.airframe),
 or with --airframe multicopter a holonomic multicopter within PX4's MPC_* limits; on the wire
 it answers MAVLink clients as PX4 does (sim.commander, sim.params, sim.services) and streams
 PX4 SITL's onboard telemetry set (sim.telemetry), and its ground station set on a second link
 (--gcs-connection, PX4 SITL's UDP 14550). Garbage is counted and dropped (mavlink.link).
+With --clock it publishes its physics time on /clock (sim.clock, the only rclpy use), the time
+of a graph on use_sim_time, run --speed-factor times faster than real time.
 """
 
 import argparse
@@ -16,6 +18,7 @@ from risouav_planner.errors import RisouavError
 from risouav_planner.scenario import load_scenario
 
 from risouav_bridge.mavlink.link import load_signing_key, MavlinkLink
+from risouav_bridge.sim.clock import ClockPublisher
 from risouav_bridge.sim.config import AIRFRAMES, SimConfig, sim_limits
 from risouav_bridge.sim.vehicle import SimVehicle
 
@@ -68,6 +71,12 @@ def build_parser():
     p.add_argument('--rate', type=float, default=d.rate, help='physics rate, Hz (>= 100)')
     p.add_argument('--speed-factor', type=float, default=d.speed_factor,
                    help='sim time runs this many times faster than wall time')
+    p.add_argument('--clock', type=_boolean, nargs='?', const=True, default=False,
+                   metavar='true|false',
+                   help='publish the sim time on /clock (rosgraph_msgs/Clock) for nodes with '
+                        'use_sim_time (a launch file passes true or false)')
+    p.add_argument('--clock-rate', type=float, default=50.0,
+                   help='/clock messages per s of sim time (the resolution of sim-time timers)')
     p.add_argument('--takeoff-altitude', type=float, default=d.takeoff_altitude,
                    help='MIS_TAKEOFF_ALT, m')
     p.add_argument('--rtl-altitude', type=float, default=d.rtl_altitude,
@@ -87,6 +96,13 @@ def build_parser():
                    help='scenario directory: start on the ground under its UAV start pose, with '
                         'its limits of (1) and (14) (explicit options still win)')
     return p
+
+
+def _boolean(text):
+    value = text.strip().lower()
+    if value not in ('true', 'false', '1', '0'):
+        raise argparse.ArgumentTypeError(f'expected true or false, got {text!r}')
+    return value in ('true', '1')
 
 
 def scenario_defaults(path):
@@ -153,14 +169,15 @@ def main(argv=None):
             gcs.mav.signing.link_id = 1
         sim = SimVehicle(link, config_from_args(args), log=lambda s: print(s, flush=True),
                          gcs_link=gcs)
+        clock = ClockPublisher(args.clock_rate) if args.clock else None
     except (ValueError, OSError, ImportError) as exc:
         print(f'risouav_sim: {exc}', file=sys.stderr, flush=True)
         return 2
     print(f'risouav_sim ready: {args.connection} local_port={link.local_port} '
           f'gcs={args.gcs_connection or "off"} airframe={args.airframe} '
           f'home={args.home_lat:.7f},{args.home_lon:.7f},{args.home_alt:.2f} '
-          f'signing={"on" if link.signing else "off"} speed_factor={args.speed_factor}',
-          flush=True)
+          f'signing={"on" if link.signing else "off"} speed_factor={args.speed_factor} '
+          f'clock={f"{args.clock_rate:g}Hz" if clock else "off"}', flush=True)
     try:
         def should_stop():
             while faults:
@@ -168,9 +185,14 @@ def main(argv=None):
                 sim.fail_estimate(kind, sim.t, args.estimate_fault_for)
                 print(f'estimate fault: {kind} for {args.estimate_fault_for:g} s', flush=True)
             return bool(stop)
-        sim.run(should_stop=should_stop, duration=args.duration)
+        sim.run(should_stop=should_stop, duration=args.duration, on_time=clock,
+                lockstep=clock is not None)
     finally:
         c = dict(sim.counters, **sim.mission_protocol.counters, **link.counters())
+        if clock is not None:
+            c.update(clock_published=clock.published, sim_time=round(sim.t, 3),
+                     lockstep_held_s=round(sim.lockstep_held_s, 2))
+            clock.close()
         if gcs is not None:
             c.update({f'gcs_{k}': v for k, v in gcs.counters().items()})
         print('risouav_sim stopped: ' + ' '.join(f'{k}={v}' for k, v in c.items()), flush=True)

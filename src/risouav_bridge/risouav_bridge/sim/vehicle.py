@@ -16,6 +16,12 @@ from risouav_bridge.sim.commander import Commander, MAV_CMD_REQUEST_AUTOPILOT_CA
 from risouav_bridge.sim.services import autopilot_version
 from risouav_bridge.sim.telemetry import GCS_RATES, TelemetryStreams
 
+# Lockstep with the companion (--clock): hold the physics while the onboard link's TIMESYNC
+# round trip exceeds LOCKSTEP_RTT s of sim time, for at most LOCKSTEP_HOLD_MAX s of wall time
+# per hold, and only while answers keep coming (a cut link or a dead bridge is never waited
+# for: their failsafes must run on time).
+LOCKSTEP_RTT = 0.15
+LOCKSTEP_HOLD_MAX = 0.5
 MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
@@ -28,6 +34,9 @@ class SimVehicle(Commander):
 
     def __init__(self, link, config=None, power_fn=None, log=print, gcs_link=None):
         super().__init__(link, config, power_fn, log)
+        self.companion_rtt = None     # s of sim time, of the last TIMESYNC answer
+        self._rtt_heard = -1e9        # time.monotonic() of it
+        self.lockstep_held_s = 0.0
         self.streams = TelemetryStreams(self, link)
         self._streams_of = {id(link): self.streams}
         if gcs_link is not None:
@@ -81,8 +90,20 @@ class SimVehicle(Commander):
         return px4.MAV_RESULT_ACCEPTED if streams.set_interval(msg_id, msg.param2, t) else \
             px4.MAV_RESULT_FAILED
 
-    def run(self, should_stop=lambda: False, duration=None):
-        """Run physics, telemetry and reception in (scaled) real time until told to stop."""
+    def run(self, should_stop=lambda: False, duration=None, on_time=None, lockstep=False):
+        """
+        Run physics, telemetry and reception in (scaled) real time until told to stop.
+
+        on_time(t), if given, is called after each physics step with the sim time (the /clock
+        of --clock); behind by more than 0.5 s, the sim drops the backlog and its time runs
+        slower than speed_factor, which on_time then shows to everyone alike.
+
+        lockstep (with --clock): PX4 SITL steps in lockstep with its simulator; here the
+        physics also waits for the companion computer, whose TIMESYNC answers (requested at
+        10 Hz) say how far behind the vehicle's telemetry it is. A graph that cannot keep
+        speed_factor on a loaded machine then slows the sim time for everyone, instead of
+        flying on telemetry a second old. Only with sim time: a real vehicle never waits.
+        """
         wall_dt = self.dt / self.config.speed_factor
         others = self.links[1:]
         k = 0
@@ -92,6 +113,8 @@ class SimVehicle(Commander):
             if duration is not None and t > duration:
                 break
             self.step(t)
+            if on_time is not None:  # before the telemetry of t: its receipt is stamped >= t
+                on_time(t)
             self.telemetry(t)
             k += 1
             deadline = base + k * wall_dt
@@ -100,11 +123,30 @@ class SimVehicle(Commander):
                 base = now - k * wall_dt
                 deadline = now
             while True:
-                for link in others:  # the ground station link, polled each step
-                    for msg in link.recv(0.0):
-                        self.handle(msg, self.t, link)
-                remaining = deadline - time.monotonic()
-                for msg in self.link.recv(max(0.0, remaining)):
-                    self.handle(msg, self.t, self.link)
-                if remaining <= 0:
+                self._receive(others, deadline - time.monotonic())
+                if deadline - time.monotonic() <= 0:
                     break
+            if lockstep and self._companion_behind():
+                held = time.monotonic()
+                while self._companion_behind() and not should_stop() and \
+                        time.monotonic() - held < LOCKSTEP_HOLD_MAX:
+                    self._receive(others, 0.002)
+                base += time.monotonic() - held   # the time held is not made up after
+                self.counters['lockstep_holds'] = self.counters.get('lockstep_holds', 0) + 1
+                self.lockstep_held_s += time.monotonic() - held
+
+    def _receive(self, others, timeout):
+        """Take what the ground station links and (up to timeout s) the onboard link sent."""
+        for link in others:  # the ground station link, polled each step
+            for msg in link.recv(0.0):
+                self.handle(msg, self.t, link)
+        replies = self.counters.get('timesync_replies', 0)
+        for msg in self.link.recv(max(0.0, timeout)):
+            self.handle(msg, self.t, self.link)
+        if self.counters.get('timesync_replies', 0) != replies:
+            self._rtt_heard = time.monotonic()
+
+    def _companion_behind(self):
+        """Whether the companion answers TIMESYNC, lately, more than LOCKSTEP_RTT late."""
+        return self.companion_rtt is not None and self.companion_rtt > LOCKSTEP_RTT and \
+            time.monotonic() - self._rtt_heard < LOCKSTEP_HOLD_MAX

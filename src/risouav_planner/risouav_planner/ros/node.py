@@ -5,6 +5,7 @@ import threading
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
+import rclpy.parameter
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -71,8 +72,10 @@ def scenario_parameters(node, seed_description):
 class BackgroundNode:
     """An rclpy node in a given context, spun by its own executor in a daemon thread."""
 
-    def __init__(self, context, name):
-        self.node = rclpy.create_node(name, context=context)
+    def __init__(self, context, name, use_sim_time=False):
+        overrides = [rclpy.parameter.Parameter('use_sim_time', value=True)] \
+            if use_sim_time else []
+        self.node = rclpy.create_node(name, context=context, parameter_overrides=overrides)
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(self.node)
         self._stop = threading.Event()
