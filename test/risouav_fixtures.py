@@ -12,7 +12,7 @@ _counter = itertools.count()
 
 # Issue 17: end-to-end missions run on /clock at this many times real time (risouav mission
 # --speed); RISOUAV_TEST_SPEED=real runs them in real time, as a user without --speed does.
-_SPEED = os.environ.get('RISOUAV_TEST_SPEED', '2')
+_SPEED = os.environ.get('RISOUAV_TEST_SPEED', '4')
 MISSION_SPEED = 1.0 if _SPEED == 'real' else float(_SPEED)
 SPEED_ARGS = [] if _SPEED == 'real' else ['--speed', _SPEED]
 

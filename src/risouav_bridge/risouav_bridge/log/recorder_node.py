@@ -13,6 +13,12 @@ already acknowledged, and the file is finalised with its summary and metadata.ya
 Counts of received, written and dropped messages, and `seq_gaps` (messages missing from a
 single publisher's DDS sequence numbers: lost before the callback), go to /diagnostics every
 second and to stdout at exit.
+
+With use_sim_time it records as `ros2 bag record --use-sim-time` does: each message's log time
+is the node's ROS time (/clock) when its callback took it (one clock read per batch), not the
+DDS reception time; the publish time stays the publisher's source timestamp. Until the first
+/clock message nothing is subscribed, so nothing is stamped 0 (rosbag2 waits for /clock before
+it starts recording); discovery then runs on the steady clock, not sim time.
 """
 
 import collections
@@ -26,6 +32,7 @@ import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -181,13 +188,19 @@ class McapRecorder(Node):
                                         daemon=True)
         self._thread.start()
         self._diag = Diagnostics(self, 'mcap_recorder')
+        self.sim_time = bool(self.get_parameter('use_sim_time').value)
         self.discover()
-        self.create_timer(float(p['discovery_interval']), self.discover)
+        # discovery is DDS's business, in wall time; sim time would run it F times as often
+        self.create_timer(float(p['discovery_interval']), self.discover,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME) if self.sim_time
+                          else None)
         self.create_timer(1.0, self._report)
 
     # -- discovery ---------------------------------------------------------------------------
     def discover(self):
         """Subscribe to every new topic that has publishers and passes the filters."""
+        if self.sim_time and self.get_clock().now().nanoseconds == 0:
+            return  # no /clock yet: a message taken now would be logged at time 0
         self._check_publishers()
         for name, types in self.get_topic_names_and_types():
             if name in self._subs or name in self._skipped:
@@ -247,10 +260,13 @@ class McapRecorder(Node):
         batch = self._take_batch
         gaps = self._gaps
         with_info = self.executor_kind == 'single'
+        clock = self.get_clock() if self.sim_time else None
 
         def on_message(data, info):  # two parameters: rclpy then passes the message info
+            # sim time: the whole batch is logged at the node's time of this callback
+            stamp = clock.now().nanoseconds if clock is not None else None
             if info is None:
-                now = time.time_ns()
+                now = time.time_ns() if stamp is None else stamp
                 info = {'received_timestamp': now, 'source_timestamp': now}
             n = 0
             dropped = 0
@@ -263,8 +279,8 @@ class McapRecorder(Node):
                 if len(queue) >= limit:
                     dropped += 1
                 else:
-                    append((key, info['received_timestamp'], info['source_timestamp'], seq,
-                            data))
+                    append((key, info['received_timestamp'] if stamp is None else stamp,
+                            info['source_timestamp'], seq, data))
                 if handle is None or n >= batch:
                     break
                 try:
@@ -276,7 +292,7 @@ class McapRecorder(Node):
                     break
                 data, info = taken
                 if not with_info:
-                    now = time.time_ns()
+                    now = time.time_ns() if stamp is None else stamp
                     info = {'received_timestamp': now, 'source_timestamp': now}
             self.received += n
             self.dropped += dropped

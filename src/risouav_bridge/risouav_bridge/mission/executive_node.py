@@ -4,16 +4,18 @@ mission_executive: serves the FlyMission action (/fly_mission) inside the missio
 A thin rclpy layer over mission.executive: it subscribes to what the graph reports (tube_path,
 vehicle_state, mission_status, ambulance/state, link_quality, setpoint), makes the Trigger
 calls the state machine asks for (/mavlink_bridge/start_mission, hold, land, /ambulance/start)
-and publishes feedback at 2 Hz. One goal at a time: a goal sent while another runs is rejected,
-as is a goal naming another scenario than the one the graph was launched with. A cancel holds
-the vehicle, then lands it; the goal ends canceled once it is on the ground.
+and publishes feedback at 2 Hz. Its loop, feedback period, call timeout and every time the
+machine sees are the node's time (NodeTime): /clock with use_sim_time, so that a graph run at F
+times real time keeps its timeouts in sim time, else the steady clock. One goal at a time: a
+goal sent while another runs is rejected, as is a goal naming another scenario than the one the
+graph was launched with. A cancel holds the vehicle, then lands it; the goal ends canceled once
+it is on the ground.
 """
 
 import json
 import math
 import os
 import threading
-import time
 
 from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
@@ -25,6 +27,7 @@ from risouav_msgs.action import FlyMission
 from risouav_msgs.msg import (AmbulanceState, LinkQuality, MissionStatus, Setpoint, TubePath,
                               VehicleState)
 from risouav_planner.ros import LATCHED_QOS, run_node
+from risouav_planner.ros.clock import NodeTime
 from risouav_planner.scenario import load_scenario
 from std_srvs.srv import Trigger
 
@@ -33,9 +36,12 @@ from risouav_bridge.mission import executive as ex
 SERVICES = {ex.START_MISSION: '/mavlink_bridge/start_mission',
             ex.AMBULANCE_START: '/ambulance/start', ex.AMBULANCE_RESET: '/ambulance/reset',
             ex.BRIDGE_HOLD: '/mavlink_bridge/hold', ex.BRIDGE_LAND: '/mavlink_bridge/land'}
+# seconds of the node's time (sim time under use_sim_time)
 CALL_TIMEOUT_S = 10.0
 LOOP_PERIOD_S = 0.1
 FEEDBACK_PERIOD_S = 0.5
+FEEDBACK_STALL_S = 2.0
+SERVICE_WAIT_S = 2.0  # wall: DDS discovery of a service, not a mission time
 
 
 class MissionExecutive(Node):
@@ -54,6 +60,7 @@ class MissionExecutive(Node):
         self._active = False
         self._latest = {}
         self._tube_arrays = None
+        self._time = NodeTime(self)
         topics = MutuallyExclusiveCallbackGroup()
         for msg_type, topic, qos in (
                 (VehicleState, 'vehicle_state', 10), (AmbulanceState, 'ambulance/state', 10),
@@ -132,16 +139,27 @@ class MissionExecutive(Node):
             with self._lock:
                 self._active = False
 
+    def _running(self):
+        return rclpy.ok(context=self.context)
+
     def _run(self, goal_handle):
         options = ex.Options.from_goal(goal_handle.request)
-        t0 = time.monotonic()
+        clock = self._time
+        if not clock.started():
+            # ROS time is 0 until the first /clock: a machine started then would date every
+            # step and timeout from 1970
+            self.get_logger().info('goal waits for the first /clock message')
+            clock.wait_started(lambda: self._running() and not goal_handle.is_cancel_requested)
+        t0 = clock.now()
         machine = ex.Executive(options, tuple(float(c) for c in self._scenario.uav_start), t0)
         self.get_logger().info(f'mission started: {options}')
         future, service, asked = None, None, 0.0
-        last_feedback = -math.inf
+        # loop and feedback on fixed grids of node time: feedback at 2 Hz on average whatever
+        # the loop's own cost or the /clock resolution
+        next_loop = next_feedback = t0
         state = machine.state
-        while rclpy.ok(context=self.context):
-            now = time.monotonic()
+        while self._running():
+            now = clock.now()
             if goal_handle.is_cancel_requested:
                 machine.cancel(now)
             if future is not None and (future.done() or now - asked > CALL_TIMEOUT_S):
@@ -153,8 +171,9 @@ class MissionExecutive(Node):
             obs = self._observe()
             call = machine.step(now, obs)
             if call is not None:
-                service, asked = call.service, now
+                service = call.service
                 future = self._call(service)
+                asked = clock.now()  # sent now: the wait for the service took wall time
                 if future is None:
                     machine.on_call_result(service, False, f'service {SERVICES[service]} not '
                                            'available', now)
@@ -162,13 +181,19 @@ class MissionExecutive(Node):
             if changed:
                 state = machine.state
                 self.get_logger().info(f'mission {state}: {machine.message}')
-            if now - last_feedback >= FEEDBACK_PERIOD_S or changed or machine.done:
-                last_feedback = now
+            due = now >= next_feedback
+            if due:
+                next_feedback += FEEDBACK_PERIOD_S
+                # a late loop catches up (one per loop); after a long stall the grid restarts
+                if next_feedback < now - FEEDBACK_STALL_S:
+                    next_feedback = now + FEEDBACK_PERIOD_S
+            if due or changed or machine.done:
                 goal_handle.publish_feedback(self._feedback(machine, obs, now))
             if machine.done:
                 break
-            time.sleep(LOOP_PERIOD_S)
-        summary = machine.summary(time.monotonic())
+            next_loop = max(next_loop + LOOP_PERIOD_S, now)
+            clock.sleep_until(next_loop, self._running)
+        summary = machine.summary(clock.now())
         result = _result(summary)
         try:
             if not machine.done:  # shut down under us: the goal ends aborted
@@ -190,7 +215,7 @@ class MissionExecutive(Node):
 
     def _call(self, service):
         client = self._triggers[service]
-        if not client.wait_for_service(timeout_sec=2.0):
+        if not client.wait_for_service(timeout_sec=SERVICE_WAIT_S):
             return None
         return client.call_async(Trigger.Request())
 
@@ -222,6 +247,11 @@ class MissionExecutive(Node):
             if tube is not None:
                 fb.distance_to_tube_m = ex.distance_to_tube(obs.position, *tube)
         return fb
+
+    def destroy_node(self):
+        """Drop the /clock callback, then the node."""
+        self._time.close()
+        super().destroy_node()
 
 
 def _result(summary):

@@ -40,7 +40,7 @@ Action = namedtuple('Action', 'kind node transition')  # kind: get_state, change
 
 
 class LifecycleManagerCore:
-    """The manager's state machine; times are seconds on one monotonic clock."""
+    """The manager's state machine; times are seconds on the node's clock (sim or steady)."""
 
     def __init__(self, nodes=NODES, heartbeat_period=0.5, bond_timeout=4.0,
                  transition_timeout=120.0, startup_timeout=120.0, hold_before_land=5.0):

@@ -10,10 +10,13 @@ uses; no new command path), /vehicle_state to know whether the vehicle is flying
 It reports on `~/status` (std_msgs/String, latched: the core's report as JSON: state, nodes,
 bring_up_s, failed, dead_node, reason, take_down {detected_s, hold, land, landed_s,
 deactivated}, events), on /diagnostics (ERROR naming the dead node) and in its log.
+
+Every time it feeds the core is the node's time (NodeTime), as its tick timer is: /clock with
+use_sim_time, so that bond_timeout, hold_before_land and the other periods are sim time in a
+graph run faster than real time (nav2's bond is on the node clock too), else the steady clock.
 """
 
 import json
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import Transition
@@ -22,6 +25,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from risouav_msgs.msg import VehicleState
 from risouav_planner.ros import Diagnostics, LATCHED_QOS, run_node
+from risouav_planner.ros.clock import NodeTime
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
@@ -55,6 +59,7 @@ class LifecycleManager(Node):
         for name, (value, text) in values.items():
             self.declare_parameter(name, value, d(description=text, read_only=True))
             p[name] = self.get_parameter(name).value
+        self._time = NodeTime(self)
         self._core = LifecycleManagerCore(
             list(p['node_names']), p['heartbeat_period'], p['bond_timeout'],
             p['transition_timeout'], p['startup_timeout'], p['hold_before_land'])
@@ -80,9 +85,11 @@ class LifecycleManager(Node):
     # ---- inputs ------------------------------------------------------------------------------
 
     def _on_vehicle(self, msg):
+        if not self._time.started():
+            return
         self._core.on_vehicle(msg.armed, msg.landed_state in FLYING,
                               msg.landed_state == VehicleState.LANDED_STATE_ON_GROUND,
-                              time.monotonic())
+                              self._time.now())
 
     def _on_diagnostics(self, msg):
         for s in msg.status:
@@ -93,7 +100,9 @@ class LifecycleManager(Node):
     # ---- actions -----------------------------------------------------------------------------
 
     def _tick(self):
-        now = time.monotonic()
+        if not self._time.started():
+            return  # no /clock yet: ROS time 0 would start the core's clocks in 1970
+        now = self._time.now()
         deferred, self._deferred = self._deferred, []
         for action in deferred + self._core.tick(now):
             getattr(self, f'_do_{action.kind}')(action)
@@ -103,11 +112,11 @@ class LifecycleManager(Node):
     def _do_get_state(self, action):
         node, client = action.node, self._get[action.node]
         if not client.service_is_ready():
-            self._core.on_state(node, None, time.monotonic())
+            self._core.on_state(node, None, self._time.now())
             return
         future = client.call_async(GetState.Request())
         future.add_done_callback(lambda f: self._core.on_state(
-            node, f.result().current_state.label if f.result() else None, time.monotonic()))
+            node, f.result().current_state.label if f.result() else None, self._time.now()))
 
     def _do_change_state(self, action):
         node, transition = action.node, action.transition
@@ -118,7 +127,7 @@ class LifecycleManager(Node):
         request = ChangeState.Request(transition=Transition(id=TRANSITIONS[transition]))
         future = self._change[node].call_async(request)
         future.add_done_callback(lambda f: self._core.on_transition(
-            node, transition, bool(f.result() and f.result().success), time.monotonic()))
+            node, transition, bool(f.result() and f.result().success), self._time.now()))
 
     def _do_hold(self, action):
         self._call_bridge('hold')
@@ -130,12 +139,12 @@ class LifecycleManager(Node):
         client = self._bridge[call]
         if not client.service_is_ready():
             self._core.on_bridge(call, False, f'{client.srv_name} not available',
-                                 time.monotonic())
+                                 self._time.now())
             return
         future = client.call_async(Trigger.Request())
         future.add_done_callback(lambda f: self._core.on_bridge(
             call, bool(f.result() and f.result().success),
-            f.result().message if f.result() else 'no answer', time.monotonic()))
+            f.result().message if f.result() else 'no answer', self._time.now()))
 
     # ---- report ------------------------------------------------------------------------------
 
@@ -169,6 +178,11 @@ class LifecycleManager(Node):
                 else 'error'
             self._diag.report(level, core.phase.replace('_', ' '), state=status['state'],
                               nodes=nodes)
+
+    def destroy_node(self):
+        """Drop the /clock callback, then the node."""
+        self._time.close()
+        super().destroy_node()
 
 
 def main(args=None):

@@ -346,8 +346,8 @@ class Commander:
         if msg.tc1 == 0:  # a request: answer with our time
             self.link.send(self.link.mav.timesync_encode(int(t * 1e9), msg.ts1))
         elif self._rx_link is self.link and msg.ts1 > 0:
-            # the companion's answer to our request of time ts1: the round trip in sim time
-            self.companion_rtt = t - msg.ts1 * 1e-9
+            # the companion's answer to our request of sim time ts1 (ns): the newest answered
+            self.companion_answered = max(self.companion_answered or 0.0, msg.ts1 * 1e-9)
             self.counters['timesync_replies'] = self.counters.get('timesync_replies', 0) + 1
 
     def handle(self, msg, t, link=None):

@@ -16,11 +16,12 @@ from risouav_bridge.sim.commander import Commander, MAV_CMD_REQUEST_AUTOPILOT_CA
 from risouav_bridge.sim.services import autopilot_version
 from risouav_bridge.sim.telemetry import GCS_RATES, TelemetryStreams
 
-# Lockstep with the companion (--clock): hold the physics while the onboard link's TIMESYNC
-# round trip exceeds LOCKSTEP_RTT s of sim time, for at most LOCKSTEP_HOLD_MAX s of wall time
-# per hold, and only while answers keep coming (a cut link or a dead bridge is never waited
-# for: their failsafes must run on time).
-LOCKSTEP_RTT = 0.15
+# Lockstep with the companion (--clock): hold the physics while the newest TIMESYNC request
+# the companion answered is more than LOCKSTEP_LAG s of sim time old (requests go at 10 Hz:
+# 0.1 s of it is their period), for at most LOCKSTEP_HOLD_MAX s of wall time per hold, and only
+# while answers keep coming (a cut link or a dead bridge is never waited for: their failsafes
+# must run on time).
+LOCKSTEP_LAG = 0.25
 LOCKSTEP_HOLD_MAX = 0.5
 MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
@@ -34,8 +35,8 @@ class SimVehicle(Commander):
 
     def __init__(self, link, config=None, power_fn=None, log=print, gcs_link=None):
         super().__init__(link, config, power_fn, log)
-        self.companion_rtt = None     # s of sim time, of the last TIMESYNC answer
-        self._rtt_heard = -1e9        # time.monotonic() of it
+        self.companion_answered = None  # sim time of the newest TIMESYNC request answered
+        self._rtt_heard = -1e9          # time.monotonic() of the last answer
         self.lockstep_held_s = 0.0
         self.streams = TelemetryStreams(self, link)
         self._streams_of = {id(link): self.streams}
@@ -100,9 +101,10 @@ class SimVehicle(Commander):
 
         lockstep (with --clock): PX4 SITL steps in lockstep with its simulator; here the
         physics also waits for the companion computer, whose TIMESYNC answers (requested at
-        10 Hz) say how far behind the vehicle's telemetry it is. A graph that cannot keep
-        speed_factor on a loaded machine then slows the sim time for everyone, instead of
-        flying on telemetry a second old. Only with sim time: a real vehicle never waits.
+        10 Hz) say how far behind the vehicle's telemetry it is (kept within LOCKSTEP_LAG). A
+        graph that cannot keep speed_factor on a loaded machine then slows the sim time for
+        everyone, instead of flying on telemetry a second old. Only with sim time: a real
+        vehicle never waits.
         """
         wall_dt = self.dt / self.config.speed_factor
         others = self.links[1:]
@@ -147,6 +149,7 @@ class SimVehicle(Commander):
             self._rtt_heard = time.monotonic()
 
     def _companion_behind(self):
-        """Whether the companion answers TIMESYNC, lately, more than LOCKSTEP_RTT late."""
-        return self.companion_rtt is not None and self.companion_rtt > LOCKSTEP_RTT and \
+        """Whether the companion answers TIMESYNC, lately, but more than LOCKSTEP_LAG late."""
+        return self.companion_answered is not None and \
+            self.t - self.companion_answered > LOCKSTEP_LAG and \
             time.monotonic() - self._rtt_heard < LOCKSTEP_HOLD_MAX
