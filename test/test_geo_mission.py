@@ -20,12 +20,14 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
-from risouav_fixtures import SPEED_ARGS
 from risouav_planner.scenario import load_scenario
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 REAL_CITY = ROOT / 'maps' / 'helsinki'   # OpenStreetMap, with an origin
 TOLERANCE = 1.0   # m
+# In real time (no --speed): both topics are stamped on receipt, and on sim time receipt
+# stamps are quantised to the /clock period (40 ms of sim time: 0.5 m at 12 m/s), which is
+# not the geodesy this test checks (measured at --speed 4: p95 within it, max 1.9 m).
 LOS_TARGET = 0.99
 
 pytestmark = pytest.mark.e2e
@@ -62,7 +64,7 @@ def test_georeferenced_mission_fixes_match_the_enu_flight(tmp_path):
                ROS_DOMAIN_ID=str(150 + (os.getpid() + int(time.time())) % 40))
     t0 = time.monotonic()
     proc = subprocess.run(['risouav', 'mission', str(scen), '--out', str(out), '--seed', '0',
-                           '--record', str(record), *SPEED_ARGS], env=env, stdout=subprocess.PIPE,
+                           '--record', str(record)], env=env, stdout=subprocess.PIPE,
                           stderr=subprocess.STDOUT, text=True, timeout=1500)
     wall = time.monotonic() - t0
     assert proc.returncode == 0, proc.stdout[-5000:]
