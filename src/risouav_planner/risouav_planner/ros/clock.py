@@ -39,7 +39,7 @@ class NodeTime:
             self._tick.notify_all()
 
     def started(self):
-        """False while a simulated clock has not ticked yet (ROS time reads 0 until then)."""
+        """Tell whether the clock runs: a simulated one reads 0 until its first tick."""
         return not self.simulated or self._clock.now().nanoseconds > 0
 
     def now(self):
