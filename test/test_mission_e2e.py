@@ -23,7 +23,7 @@ from risouav_planner.ros import LATCHED_QOS
 from risouav_planner.scenario import load_scenario
 
 from launch_testing_risouav import stop_process_group
-from risouav_fixtures import MISSION_SPEED, SPEED_ARGS
+from risouav_fixtures import SPEED_ARGS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIO = os.path.join(ROOT, 'maps', 'dense_urban')
@@ -64,7 +64,7 @@ class Watcher:
                 self.rows.append((v.time_boot, v.position.x, v.position.y, v.position.z,
                                   v.velocity.x, v.velocity.y, v.velocity.z, v.yaw,
                                   a.position.x, a.position.y, a.route_time))
-            time.sleep(0.1 / MISSION_SPEED)  # 10 Hz of mission time
+            time.sleep(0.1)
 
     def stop(self):
         """Stop sampling."""
@@ -72,10 +72,16 @@ class Watcher:
         self._thread.join(2)
 
 
-def start_mission(out, *extra):
-    """Start `risouav mission` on dense_urban (at the test speed); (proc, lines, reader)."""
-    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', *SPEED_ARGS,
-           *extra]
+def start_mission(out, *extra, fast=False):
+    """
+    Start `risouav mission` on dense_urban in its own session; (proc, lines, reader).
+
+    fast: at the test speed (--speed, sim time), for tests of behaviour; the tests of LoS
+    and tracking fly in real time (at --speed 4 the lockstep's lag cost LoS in full-suite
+    runs on two cores).
+    """
+    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0',
+           *(SPEED_ARGS if fast else []), *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     lines = []
@@ -222,8 +228,8 @@ def test_late_and_stopping_ambulance_still_keeps_los(tmp_path, test_node):
     # seed, give the recorded tube and setpoints again (each from the same ambulance report)
     out = tmp_path / 'reproduced'
     run = subprocess.run(['risouav', 'log', 'reproduce', report['record'], '--scenario',
-                          SCENARIO, '--out', str(out), '--rate', str(MISSION_SPEED)],
-                         capture_output=True, text=True, timeout=600)
+                          SCENARIO, '--out', str(out)], capture_output=True, text=True,
+                         timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr[-3000:]
     r = json.loads((out / 'reproduce.json').read_text())
     assert r['seed'] == 0 and r['tube_identical'], r

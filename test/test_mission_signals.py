@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 import pytest
 from risouav_bridge.log.mcap_io import bag_files
 from risouav_bridge.mission.runner import failsafe_episodes
+from risouav_fixtures import MISSION_SPEED
 from risouav_msgs.msg import MissionStatus
 from test_mission_e2e import start_mission
 
@@ -72,12 +73,12 @@ def test_sigterm_mid_flight_lands_stops_everything_and_reports(ros_domain, tmp_p
     completed: false, ended_by SIGTERM, exit code 143, landing commanded.
     """
     out = tmp_path / 'mission'
-    proc, lines, reader = start_mission(out, '--abort-land-timeout', '10')
+    proc, lines, reader = start_mission(out, '--abort-land-timeout', '10', fast=True)
     try:
         wait_until(lambda: any('following the ambulance' in x for x in lines) or
                    proc.poll() is not None, 300, 'the mission did not start following')
         assert proc.poll() is None, ''.join(lines)[-3000:]
-        time.sleep(5.0)  # mid-route, flying
+        time.sleep(5.0 / MISSION_SPEED)  # mid-route, flying
         children = [pid for pid, _, ppid, _, _ in _processes() if ppid == proc.pid]
         pgids = {os.getpgid(c) for c in children} - {os.getpgid(proc.pid)}
         assert len(pgids) >= 8, (children, pgids)  # each launched process its own group

@@ -16,12 +16,14 @@ from risouav_bridge.sim.commander import Commander, MAV_CMD_REQUEST_AUTOPILOT_CA
 from risouav_bridge.sim.services import autopilot_version
 from risouav_bridge.sim.telemetry import GCS_RATES, TelemetryStreams
 
-# Lockstep with the companion (--clock): hold the physics while the newest TIMESYNC request
-# the companion answered is more than LOCKSTEP_LAG s of sim time old (requests go at 10 Hz:
-# 0.1 s of it is their period), for at most LOCKSTEP_HOLD_MAX s of wall time per hold, and only
-# while answers keep coming (a cut link or a dead bridge is never waited for: their failsafes
-# must run on time).
-LOCKSTEP_LAG = 0.25
+# Lockstep with the companion (--clock): TIMESYNC requests at LOCKSTEP_TIMESYNC_HZ (PX4: 10)
+# and the physics held while the newest one the companion answered is more than LOCKSTEP_LAG
+# s of sim time old (a request period of it), for at most LOCKSTEP_HOLD_MAX s of wall time per
+# hold, and only while answers keep coming (a cut link or a dead bridge is never waited for:
+# their failsafes must run on time). 0.25 s let the UAV fly on telemetry 3 m old at 12 m/s,
+# and LoS in dense_urban fell to 24-60 % in full-suite runs at --speed 4.
+LOCKSTEP_TIMESYNC_HZ = 50.0
+LOCKSTEP_LAG = 0.08
 LOCKSTEP_HOLD_MAX = 0.5
 MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
@@ -101,13 +103,17 @@ class SimVehicle(Commander):
 
         lockstep (with --clock): PX4 SITL steps in lockstep with its simulator; here the
         physics also waits for the companion computer, whose TIMESYNC answers (requested at
-        10 Hz) say how far behind the vehicle's telemetry it is (kept within LOCKSTEP_LAG). A
+        LOCKSTEP_TIMESYNC_HZ) say how far behind the vehicle's telemetry it is (kept within
+        LOCKSTEP_LAG). A
         graph that cannot keep speed_factor on a loaded machine then slows the sim time for
         everyone, instead of flying on telemetry a second old. Only with sim time: a real
         vehicle never waits.
         """
         wall_dt = self.dt / self.config.speed_factor
         others = self.links[1:]
+        if lockstep:
+            self.streams.default_rates['TIMESYNC'] = LOCKSTEP_TIMESYNC_HZ
+            self.streams.rates['TIMESYNC'] = LOCKSTEP_TIMESYNC_HZ
         k = 0
         base = time.monotonic()
         while not should_stop():

@@ -1,0 +1,48 @@
+"""
+`risouav mission --speed 4` (issue 17): the whole graph on the /clock of risouav_sim.
+
+Checked from mission.json and the test's own wall clock, not from the runner's figures of
+speed: the route's sim time is the scenario's route duration, it was flown in less wall time
+than that, every slot of the route was sampled in sim time, and the mission completed and
+landed. LoS is printed, not asserted here: in full-suite runs on two loaded cores the
+lockstep's lag cost LoS (README, "Faster than real time"); the LoS tests fly in real time.
+"""
+
+import json
+import os
+import subprocess
+import time
+
+import pytest
+from risouav_planner.scenario import load_scenario
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENARIO = os.path.join(ROOT, 'maps', 'dense_urban')
+SPEED = 4.0
+
+pytestmark = pytest.mark.e2e
+
+
+def test_a_mission_at_speed_4_runs_on_sim_time(tmp_path, ros_domain):
+    route = load_scenario(SCENARIO).route
+    out = tmp_path / 'mission'
+    t0 = time.monotonic()
+    proc = subprocess.run(['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0',
+                           '--speed', str(SPEED)], stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True, timeout=900)
+    wall = time.monotonic() - t0
+    assert proc.returncode == 0, proc.stdout[-5000:]
+    report = json.loads((out / 'mission.json').read_text())
+    clock = report['clock']
+    print(f"--speed {SPEED:g}: LoS {report['los_fraction']:.3f}, slots "
+          f"{report['slots_flown']}, tracking {report['tracking_error']}, clock {clock}, "
+          f'{wall:.0f} s wall for the whole mission')
+    assert report['completed'] and report['landed'], report.get('not_completed_because')
+    assert clock['use_sim_time'] is True and clock['speed'] == SPEED
+    # the route's time is sim time: the scenario's duration, flown in less wall time
+    assert abs(clock['route_s'] - route.duration) < 0.05 * route.duration + 0.5, clock
+    assert clock['route_wall_s'] < route.duration / 1.2, clock
+    assert clock['route_wall_s'] < wall
+    assert 1.2 < clock['speed_kept'] <= SPEED * 1.05, clock
+    assert report['slots_flown'] >= 190, report['slots_flown']
+    assert all(code == 0 for code in report['exit_codes'].values()), report['exit_codes']
