@@ -22,7 +22,6 @@ class ClockPublisher:
         from rosgraph_msgs.msg import Clock
         if not rate_hz > 0:
             raise ValueError(f'--clock-rate must be > 0, got {rate_hz}')
-        self._rclpy = rclpy
         self._msg = Clock()
         self.period = 1.0 / rate_hz
         self.epoch_ns = time.time_ns() if epoch_ns is None else int(epoch_ns)

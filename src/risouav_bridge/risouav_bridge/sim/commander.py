@@ -82,6 +82,7 @@ class Commander:
         self.has_flown = False
         self.failsafe_active = False
         self.t = 0.0
+        self.companion_answered = None  # sim time of the newest TIMESYNC request answered
         self.counters = {'setpoints': 0, 'setpoints_rejected': 0, 'commands': 0,
                          'commands_ignored': 0, 'gcs_heartbeats': 0}
 

@@ -37,8 +37,7 @@ class SimVehicle(Commander):
 
     def __init__(self, link, config=None, power_fn=None, log=print, gcs_link=None):
         super().__init__(link, config, power_fn, log)
-        self.companion_answered = None  # sim time of the newest TIMESYNC request answered
-        self._rtt_heard = -1e9          # time.monotonic() of the last answer
+        self._answer_heard = -1e9  # time.monotonic() of the companion's last TIMESYNC answer
         self.lockstep_held_s = 0.0
         self.streams = TelemetryStreams(self, link)
         self._streams_of = {id(link): self.streams}
@@ -104,10 +103,9 @@ class SimVehicle(Commander):
         lockstep (with --clock): PX4 SITL steps in lockstep with its simulator; here the
         physics also waits for the companion computer, whose TIMESYNC answers (requested at
         LOCKSTEP_TIMESYNC_HZ) say how far behind the vehicle's telemetry it is (kept within
-        LOCKSTEP_LAG). A
-        graph that cannot keep speed_factor on a loaded machine then slows the sim time for
-        everyone, instead of flying on telemetry a second old. Only with sim time: a real
-        vehicle never waits.
+        LOCKSTEP_LAG). A graph that cannot keep speed_factor on a loaded machine then slows
+        the sim time for everyone, instead of flying on telemetry a second old. Only with sim
+        time: a real vehicle never waits.
         """
         wall_dt = self.dt / self.config.speed_factor
         others = self.links[1:]
@@ -152,10 +150,10 @@ class SimVehicle(Commander):
         for msg in self.link.recv(max(0.0, timeout)):
             self.handle(msg, self.t, self.link)
         if self.counters.get('timesync_replies', 0) != replies:
-            self._rtt_heard = time.monotonic()
+            self._answer_heard = time.monotonic()
 
     def _companion_behind(self):
         """Whether the companion answers TIMESYNC, lately, but more than LOCKSTEP_LAG late."""
         return self.companion_answered is not None and \
             self.t - self.companion_answered > LOCKSTEP_LAG and \
-            time.monotonic() - self._rtt_heard < LOCKSTEP_HOLD_MAX
+            time.monotonic() - self._answer_heard < LOCKSTEP_HOLD_MAX
