@@ -15,6 +15,8 @@ _counter = itertools.count()
 _SPEED = os.environ.get('RISOUAV_TEST_SPEED', '4')
 MISSION_SPEED = 1.0 if _SPEED == 'real' else float(_SPEED)
 SPEED_ARGS = [] if _SPEED == 'real' else ['--speed', _SPEED]
+# The same for a test that starts the mission launch file itself (its use_sim_time/speed args).
+LAUNCH_SPEED_ARGS = {} if _SPEED == 'real' else {'use_sim_time': 'true', 'speed': _SPEED}
 
 
 def allocate_domain_id():

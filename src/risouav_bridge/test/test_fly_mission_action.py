@@ -10,6 +10,8 @@ One graph, two goals: the first is canceled mid-route, and the vehicle must hold
 HOLDING, or AUTO.LOITER) and then land (AUTO.LAND, landed and disarmed) before the result says
 canceled; the second takes off again from the ground and completes. To keep the suite short
 the second goal ends after 8 s of route time (its `route_time_limit` option), then lands.
+The graph runs at the test speed (--speed 4 on /clock unless RISOUAV_TEST_SPEED=real): how
+long the vehicle held is read from the stamps of the graph's messages, on its own clock.
 """
 
 import math
@@ -21,6 +23,7 @@ from launch_testing_risouav import wait_until
 import pytest
 from rclpy.action import ActionClient
 from risouav_bridge.run.launcher import free_udp_port, launch_file_path
+from risouav_fixtures import LAUNCH_SPEED_ARGS
 from risouav_msgs.action import FlyMission
 from risouav_msgs.msg import AmbulanceState, MissionStatus, VehicleState
 from risouav_planner.ros import LATCHED_QOS
@@ -62,6 +65,11 @@ class Seen:
     def last(self, series):
         """Return the newest message of a series (None before the first)."""
         return series[-1][1] if series else None
+
+
+def stamp(msg):
+    """Seconds of a message's header stamp (the clock of the node that sent it)."""
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def await_future(future, timeout, what):
@@ -106,7 +114,7 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
     scenario = load_scenario(SCENARIO)
     seen = Seen(test_node.node)
     graph = launch(launch_file_path(), scenario=SCENARIO, mavlink_port=free_udp_port(),
-                   record=tmp_path / 'bag', seed=0, respawn='false')
+                   record=tmp_path / 'bag', seed=0, respawn='false', **LAUNCH_SPEED_ARGS)
     for name in graph.processes:
         graph.assert_wait_for('ready', name, timeout=90)
     client = ActionClient(test_node.node, FlyMission, '/fly_mission')
@@ -137,13 +145,14 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
     assert len(answer.goals_canceling) == 1
 
     def held_since():
-        times = [t for t, s in seen.after(seen.status, t_cancel)
-                 if s.state == MissionStatus.HOLDING] + \
-            [t for t, v in seen.after(seen.vehicle, t_cancel) if v.mode == 'AUTO.LOITER']
-        return min(times) if times else None
-    t_hold = wait_until(held_since, 30, 'the vehicle did not hold after the cancel')
-    t_land, _ = seen.first(seen.vehicle, t_hold, lambda v: v.mode == 'AUTO.LAND', 60,
-                           'the vehicle did not land after holding')
+        times = [(t, m) for t, m in seen.after(seen.status, t_cancel)
+                 if m.state == MissionStatus.HOLDING] + \
+            [(t, v) for t, v in seen.after(seen.vehicle, t_cancel) if v.mode == 'AUTO.LOITER']
+        return min(times, key=lambda item: item[0]) if times else None
+    t_hold, hold_msg = wait_until(held_since, 30, 'the vehicle did not hold after the cancel')
+    t_land, land_msg = seen.first(seen.vehicle, t_hold, lambda v: v.mode == 'AUTO.LAND', 60,
+                                  'the vehicle did not land after holding')
+    held_s = stamp(land_msg) - stamp(hold_msg)  # the graph's time (sim time at --speed)
     # held: from the hold until the landing it stays near where it was canceled
     held = [v for t, v in seen.after(seen.vehicle, t_hold) if t < t_land]
     assert held and all(v.armed and v.landed_state != VehicleState.LANDED_STATE_ON_GROUND
@@ -151,8 +160,11 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
     drift = max(math.dist((v.position.x, v.position.y, v.position.z),
                           (at_cancel.position.x, at_cancel.position.y, at_cancel.position.z))
                 for v in held)
-    assert drift < 25.0, f'the held vehicle moved {drift:.1f} m'
-    assert t_land - t_hold >= 1.0, 'landed without holding first'
+    # flown on at its speed until the hold began (on the graph's clock), then braked at 3 m/s^2
+    v_cancel = math.hypot(at_cancel.velocity.x, at_cancel.velocity.y)
+    reach = 10.0 + v_cancel * (stamp(hold_msg) - stamp(at_cancel)) + v_cancel ** 2 / (2 * 3.0)
+    assert drift < reach, f'the held vehicle moved {drift:.1f} m (bound {reach:.1f} m)'
+    assert held_s >= 1.0, f'landed {held_s:.2f} s after the hold began: without holding'
     done_1 = await_future(result_1, 400, 'no result of the canceled goal')
     assert done_1.status == GoalStatus.STATUS_CANCELED, done_1.status
     r1 = done_1.result
@@ -161,7 +173,7 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
     v = seen.last(seen.vehicle)
     assert v.landed_state == VehicleState.LANDED_STATE_ON_GROUND and not v.armed
     print(f'goal 1: feedback {rate:.1f} Hz (max gap {gap:.2f} s); canceled at route time '
-          f'{CANCEL_AT_ROUTE_TIME} s; held {t_land - t_hold:.1f} s within {drift:.1f} m; '
+          f'{CANCEL_AT_ROUTE_TIME} s; held {held_s:.1f} s within {drift:.1f} m; '
           f'on the ground {time.monotonic() - t_land:.0f} s after AUTO.LAND')
 
     # ---- goal 2, same graph: takes off from the ground again and completes ----------------

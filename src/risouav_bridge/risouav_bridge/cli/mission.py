@@ -1,6 +1,5 @@
 """`risouav mission SCENARIO`: the whole mission, end to end, and its report."""
 
-import argparse
 import json
 import os
 import signal
@@ -12,6 +11,7 @@ from risouav_planner.errors import RisouavError
 
 from risouav_bridge.mission import runner
 from risouav_bridge.mission.runner import MissionError, run_mission, StopRequest
+from risouav_bridge.run.values import positive
 from risouav_bridge.sim.config import AIRFRAMES
 
 
@@ -93,22 +93,12 @@ def add_arguments(parser):
                         help='on a signal or a fault: wait this long for touchdown, s')
     parser.add_argument('--progress-interval', type=float, default=2.0)
     parser.add_argument('--verbose', action='store_true', help='echo every process line')
-    parser.add_argument('--speed', type=_positive, default=None, metavar='F',
+    parser.add_argument('--speed', type=positive, default=None, metavar='F',
                         help='run the vehicle, the ambulance and every node on /clock '
                              '(use_sim_time) at F times real time: risouav_sim publishes its '
                              'physics time; every time option (--kill-at, --link-*, '
                              'timeouts given to the executive) is then sim time. Default: real '
                              'time, no /clock')
-
-
-def _positive(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a number, got {text!r}')
-    if not (value > 0 and np.isfinite(value)):
-        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text!r}')
-    return value
 
 
 def main(args):

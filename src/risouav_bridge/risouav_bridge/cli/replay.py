@@ -1,6 +1,5 @@
 """`risouav replay FILE`: publish a recorded log again with its QoS and timing."""
 
-import argparse
 import sys
 import time
 
@@ -13,20 +12,14 @@ from risouav_bridge.log import replay as log_replay
 from risouav_bridge.log.mcap_io import read_log
 from risouav_bridge.log.replay import (create_publishers, ORDERS, parse_remaps, play, select,
                                        wait_for_subscribers)
-
-
-def _positive(text):
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError('must be > 0')
-    return value
+from risouav_bridge.run.values import positive
 
 
 def add_arguments(parser):
     """Add the file, the selection (start, duration, topics), remaps, rate, clock, order."""
     parser.description = log_replay.__doc__
     parser.add_argument('file', help='MCAP file or rosbag2 bag directory')
-    parser.add_argument('--rate', type=_positive, default=1.0, help='playback speed factor')
+    parser.add_argument('--rate', type=positive, default=1.0, help='playback speed factor')
     parser.add_argument('--start', type=float, default=0.0,
                         help='start this many seconds after the first message')
     parser.add_argument('--duration', type=float, default=0.0,

@@ -6,6 +6,7 @@ import sys
 from risouav_planner.errors import RisouavError
 
 from risouav_bridge.log.reproduce import reproduce
+from risouav_bridge.run.values import positive
 
 
 def add_arguments(parser):
@@ -14,7 +15,7 @@ def add_arguments(parser):
     parser.add_argument('--scenario', required=True, help='scenario directory it flew')
     parser.add_argument('--seed', type=int, default=None,
                         help='planner seed (default: the recorded tube\'s)')
-    parser.add_argument('--rate', type=float, default=1.0, help='replay speed factor')
+    parser.add_argument('--rate', type=positive, default=1.0, help='replay speed factor')
     parser.add_argument('--tolerance', type=float, default=0.0,
                         help='m (and m/s) setpoints may differ by (default 0: identical)')
     parser.add_argument('-o', '--out', default=None,
@@ -24,9 +25,6 @@ def add_arguments(parser):
 
 def main(args):
     """Run the parsed command: print the summary; 0 reproduced, 1 not, 2 could not run."""
-    if args.rate <= 0:
-        print('risouav log reproduce: --rate must be > 0', file=sys.stderr)
-        return 2
     try:
         r = reproduce(args.file, args.scenario, args.seed, args.rate, args.out, args.tolerance,
                       args.verbose)

@@ -43,6 +43,7 @@ from risouav_bridge.log.mcap_io import BagWriter, ROSBAG2_CHUNK_SIZE
 from risouav_bridge.log.mcap_schema import (import_type, INFINITE_DURATION,
                                             message_definition, SchemaNotFound)
 from risouav_planner.ros import Diagnostics
+from risouav_planner.ros.clock import NodeTime
 
 _INFINITE_NS = 9223372036854775807
 
@@ -188,7 +189,8 @@ class McapRecorder(Node):
                                         daemon=True)
         self._thread.start()
         self._diag = Diagnostics(self, 'mcap_recorder')
-        self.sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._time = NodeTime(self)
+        self.sim_time = self._time.simulated
         self.discover()
         # discovery is DDS's business, in wall time; sim time would run it F times as often
         self.create_timer(float(p['discovery_interval']), self.discover,
@@ -199,7 +201,7 @@ class McapRecorder(Node):
     # -- discovery ---------------------------------------------------------------------------
     def discover(self):
         """Subscribe to every new topic that has publishers and passes the filters."""
-        if self.sim_time and self.get_clock().now().nanoseconds == 0:
+        if not self._time.started():
             return  # no /clock yet: a message taken now would be logged at time 0
         self._check_publishers()
         for name, types in self.get_topic_names_and_types():
@@ -385,6 +387,7 @@ class McapRecorder(Node):
         self._takers.clear()
         self._stop = True
         self._thread.join()
+        self._time.close()
         if self.write_error is None:
             self.writer.close()
         return self.stats()

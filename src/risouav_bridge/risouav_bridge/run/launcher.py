@@ -15,6 +15,7 @@ process started outlives the launch. No rclpy import: this is process management
 command line (`risouav launch FILE`) is risouav_bridge.cli.launch.
 """
 
+import argparse
 import os
 import re
 import shlex
@@ -27,6 +28,8 @@ import time
 import yaml
 
 from risouav_planner.errors import RisouavError
+
+from risouav_bridge.run import values
 
 MISSION_LAUNCH_FILE = 'mission.launch.yaml'
 SIGINT_TIMEOUT = 5.0
@@ -47,10 +50,10 @@ _KNOWN = {
 
 def _boolean(text, what, where):
     """Read a boolean value of a substitution as launch does (true/false/1/0, any case)."""
-    value = text.strip().lower()
-    if value not in ('true', 'false', '1', '0'):
-        raise RisouavError(f'$({what}) takes true/false, got {text!r}', where)
-    return value in ('true', '1')
+    try:
+        return values.boolean(text)
+    except argparse.ArgumentTypeError as exc:
+        raise RisouavError(f'$({what}) takes true/false: {exc}', where) from None
 
 
 def ament_prefixes():

@@ -18,6 +18,7 @@ from risouav_planner.errors import RisouavError
 from risouav_planner.scenario import load_scenario
 
 from risouav_bridge.mavlink.link import load_signing_key, MavlinkLink
+from risouav_bridge.run.values import boolean
 from risouav_bridge.sim.clock import ClockPublisher
 from risouav_bridge.sim.config import AIRFRAMES, SimConfig, sim_limits
 from risouav_bridge.sim.vehicle import SimVehicle
@@ -71,7 +72,7 @@ def build_parser():
     p.add_argument('--rate', type=float, default=d.rate, help='physics rate, Hz (>= 100)')
     p.add_argument('--speed-factor', type=float, default=d.speed_factor,
                    help='sim time runs this many times faster than wall time')
-    p.add_argument('--clock', type=_boolean, nargs='?', const=True, default=False,
+    p.add_argument('--clock', type=boolean, nargs='?', const=True, default=False,
                    metavar='true|false',
                    help='publish the sim time on /clock (rosgraph_msgs/Clock) for nodes with '
                         'use_sim_time (a launch file passes true or false)')
@@ -96,13 +97,6 @@ def build_parser():
                    help='scenario directory: start on the ground under its UAV start pose, with '
                         'its limits of (1) and (14) (explicit options still win)')
     return p
-
-
-def _boolean(text):
-    value = text.strip().lower()
-    if value not in ('true', 'false', '1', '0'):
-        raise argparse.ArgumentTypeError(f'expected true or false, got {text!r}')
-    return value in ('true', '1')
 
 
 def scenario_defaults(path):
