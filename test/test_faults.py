@@ -27,7 +27,7 @@ import pytest
 from rclpy.serialization import deserialize_message
 from risouav_bridge.log.mcap_io import read_log
 from risouav_bridge.run.launcher import free_udp_port
-from risouav_fixtures import allocate_domain_id, SPEED_ARGS
+from risouav_fixtures import allocate_domain_id, LAUNCH_SPEED_ARGS, SPEED_ARGS
 from risouav_msgs.msg import MissionStatus, VehicleState
 SETPOINT_TIMEOUT = 1.0  # the bridge's setpoint_timeout (config/bridge.yaml)
 STREAM_PERIOD = 0.05  # the bridge streams at setpoint_rate = 20 Hz
@@ -305,7 +305,8 @@ def test_two_graphs_on_two_domains_do_not_interfere(launch, test_node, ros_domai
 
     Each domain's test node sees only its own graph: the tube of its own seed (and energy),
     a vehicle only where its own vehicle stands, one bridge's mission_status; and both
-    vehicles take off under their own bridge.
+    vehicles take off under their own bridge. Each graph runs on its own sim's /clock at the
+    test speed: /clock is a topic of its domain too.
     """
     import rclpy
     other = ros_domain
@@ -321,7 +322,7 @@ def test_two_graphs_on_two_domains_do_not_interfere(launch, test_node, ros_domai
         for name, (_, _, seed, y) in sides.items():
             monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_domain if name == 'a' else other))
             graphs[name] = start_graph(launch, tmp_path / name, seed=seed,
-                                       sim_args=f'--start 0 {y} 0')
+                                       sim_args=f'--start 0 {y} 0', **LAUNCH_SPEED_ARGS)
         monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_domain))
         wait_ready(*graphs.values())
         for node, obs, _, _ in sides.values():
