@@ -5,6 +5,7 @@ The graph is the mission launch file on maps/dense_urban with the simulated vehi
 along the route; the commands are real `risouav` subprocesses on the graph's ROS domain. What
 they print is checked against what a test node of its own sees of the same graph (the latched
 mission_status, the setpoint stream it receives) and against the bridge's configuration file.
+The graph runs at the test speed (sim time); `topic hz` counts wall seconds, as ros2's does.
 """
 
 import os
@@ -15,7 +16,7 @@ import time
 from launch_testing_risouav import assert_exit_codes
 from mission_graph import fly, Observer, start_graph, wait_ready
 import pytest
-from risouav_fixtures import run_risouav
+from risouav_fixtures import LAUNCH_SPEED_ARGS, MISSION_SPEED, run_risouav
 from risouav_msgs.msg import Setpoint
 import yaml
 
@@ -38,7 +39,7 @@ def test_echo_hz_and_param_get_on_a_flying_mission(launch, test_node, tmp_path):
     setpoints = []
     test_node.node.create_subscription(
         Setpoint, 'setpoint', lambda m: setpoints.append(time.monotonic()), 50)
-    graph = start_graph(launch, tmp_path)
+    graph = start_graph(launch, tmp_path, **LAUNCH_SPEED_ARGS)
     wait_ready(graph)
     fly(test_node, obs, 2.0)
 
@@ -63,14 +64,15 @@ def test_echo_hz_and_param_get_on_a_flying_mission(launch, test_node, tmp_path):
     assert (status['state'], status['state_name'], status['node']) in seen, (status, seen)
     assert status['node'] == '/mavlink_bridge'
 
-    # hz: the rate of the stream the test node received meanwhile (the ambulance's 10 Hz)
+    # hz: the rate of the stream the test node received meanwhile (the ambulance's 10 Hz of
+    # the graph's time: up to MISSION_SPEED times that per wall second)
     rates = [float(r) for r in re.findall(r'average rate: ([\d.]+)', hz)]
     assert rates, hz
     mine = [t for t in setpoints if t0 <= t <= t1]
     own_rate = (len(mine) - 1) / (mine[-1] - mine[0])
     print(f'risouav topic hz /setpoint: {rates[-1]:.2f} Hz; the test node received '
           f'{own_rate:.2f} Hz over the same {t1 - t0:.1f} s')
-    assert 0.6 * 10.0 < rates[-1] < 1.4 * 10.0, hz
+    assert 0.6 * 10.0 < rates[-1] < 1.4 * 10.0 * MISSION_SPEED, hz
     assert abs(rates[-1] - own_rate) < 0.3 * own_rate, (rates[-1], own_rate)
 
     # param get: ros2param's format, the value of the bridge's configuration file
