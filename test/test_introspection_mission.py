@@ -46,15 +46,13 @@ def test_echo_hz_and_param_get_on_a_flying_mission(launch, test_node, tmp_path):
     def staggered(item):   # participants created in one instant can race for an id
         i, command = item
         time.sleep(1.5 * i)
-        return risouav(*command)
+        return risouav(*command), time.monotonic()
 
-    t0 = time.monotonic()
     with ThreadPoolExecutor(max_workers=3) as pool:
-        echo, hz, param = pool.map(staggered, enumerate([
+        (echo, _), (hz, t_hz), (param, _) = pool.map(staggered, enumerate([
             ('topic', 'echo', '/mission_status', '--once', '--spin-time', 20),
             ('topic', 'hz', '/setpoint', '--duration', HZ_WINDOW_S, '--spin-time', 20),
             ('param', 'get', '/mavlink_bridge', 'setpoint_rate', '--spin-time', 20)]))
-    t1 = time.monotonic()
 
     # echo: one YAML document, the latched status the test node holds too
     docs = [yaml.safe_load(d) for d in echo.split('---\n')[:-1]]
@@ -64,14 +62,15 @@ def test_echo_hz_and_param_get_on_a_flying_mission(launch, test_node, tmp_path):
     assert (status['state'], status['state_name'], status['node']) in seen, (status, seen)
     assert status['node'] == '/mavlink_bridge'
 
-    # hz: the rate of the stream the test node received meanwhile (the ambulance's 10 Hz of
-    # the graph's time: up to MISSION_SPEED times that per wall second)
+    # hz: the rate of the stream the test node received over hz's window, which ended when
+    # the command did (the ambulance's 10 Hz of the graph's time: at --speed up to
+    # MISSION_SPEED times that per wall second, varying with what the machine keeps)
     rates = [float(r) for r in re.findall(r'average rate: ([\d.]+)', hz)]
     assert rates, hz
-    mine = [t for t in setpoints if t0 <= t <= t1]
+    mine = [t for t in setpoints if t_hz - HZ_WINDOW_S <= t <= t_hz]
     own_rate = (len(mine) - 1) / (mine[-1] - mine[0])
     print(f'risouav topic hz /setpoint: {rates[-1]:.2f} Hz; the test node received '
-          f'{own_rate:.2f} Hz over the same {t1 - t0:.1f} s')
+          f'{own_rate:.2f} Hz over the same {HZ_WINDOW_S:.0f} s')
     assert 0.6 * 10.0 < rates[-1] < 1.4 * 10.0 * MISSION_SPEED, hz
     assert abs(rates[-1] - own_rate) < 0.3 * own_rate, (rates[-1], own_rate)
 
