@@ -7,12 +7,19 @@ from the test's own node, the manager's report on /lifecycle_manager/status and
 /diagnostics, the bridge's mission_status and the vehicle's own state on /vehicle_state. Mid
 flight receding_horizon is SIGKILLed: the manager names it, the vehicle holds in OFFBOARD on
 the manager's hold (not the bridge's own hold-then-land after 30 s without setpoints), then
-lands on the manager's land and disarms; the other managed nodes are inactive and nothing was
-respawned.
+lands on the manager's land and disarms; the other managed nodes are inactive, the bridge is
+still active (the manager never deactivates it) and nothing was respawned.
+
+The bridge is managed too (configured first, activated last). SIGKILLed mid flight, it is
+named the dead node, hold and land are not asked (nobody could take them), the planners are
+deactivated, and the vehicle does its own offboard-loss failsafe (risouav_sim --failsafe land:
+AUTO.LAND) and lands and disarms: seen on the vehicle's ground-station MAVLink stream with
+pymavlink, since /vehicle_state died with the bridge.
 """
 
 import json
 import signal
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -20,13 +27,16 @@ from launch_testing_risouav import wait_until
 from lifecycle_msgs.srv import GetState
 from mission_graph import _pos, _speed, fly, Observer, start_graph, wait_ready
 import numpy as np
+from pymavlink import mavutil
 import pytest
+from risouav_bridge.run.launcher import free_udp_port
 from risouav_msgs.msg import MissionStatus, VehicleState
 from risouav_planner.ros import LATCHED_QOS
 from std_msgs.msg import String
 
 pytestmark = pytest.mark.e2e
-MANAGED = ('route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
+PLANNERS = ('route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
+MANAGED = ('mavlink_bridge',) + PLANNERS
 HOLD_BEFORE_LAND = 5.0  # the launch file's default
 BRIDGE_HOLD_LAND = 30.0  # the bridge's own hold_land_timeout (config/bridge.yaml)
 
@@ -63,7 +73,7 @@ def test_managed_graph_dead_node_holds_then_lands(launch, test_node, tmp_path):
           f"(the manager's own figure: {active['bring_up_s']:.1f} s from its first tick)")
     configured = [e for _, e in active['events'] if e.endswith(('configured', 'activated'))]
     assert configured == [f'{n}: configured' for n in MANAGED] + \
-        [f'{n}: activated' for n in MANAGED], configured
+        [f'{n}: activated' for n in PLANNERS] + ['mavlink_bridge: activated'], configured
     for name in MANAGED:
         assert lifecycle_state(test_node, name) == 'active', name
     fly(test_node, obs, 8.0)
@@ -108,6 +118,7 @@ def test_managed_graph_dead_node_holds_then_lands(launch, test_node, tmp_path):
                                                  'route_listener'], final['take_down']
     for name in ('route_listener', 'tube_planner', 'beamformer'):
         assert lifecycle_state(test_node, name) == 'inactive', name
+    assert lifecycle_state(test_node, 'mavlink_bridge') == 'active'  # it landed the vehicle
     landed = wait_until(lambda: next((r['take_down']['landed_s'] for _, r in list(reports)
                                       if r['take_down'] and r['take_down']['landed_s']), None),
                         30, 'the manager did not report the landing')
@@ -116,3 +127,108 @@ def test_managed_graph_dead_node_holds_then_lands(launch, test_node, tmp_path):
     codes = graph.shutdown()
     assert codes.pop('receding_horizon') == -signal.SIGKILL
     assert all(code == 0 for code in codes.values()), codes
+
+
+def _mode(hb):
+    """PX4 (main, sub) mode of a HEARTBEAT (px4_custom_mode.h: main bits 16-23, sub 24-31)."""
+    return (hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF
+
+
+AUTO_LAND = (4, 6)   # PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LAND
+OFFBOARD = (6, 0)
+
+
+class GroundStation:
+    """The vehicle's ground-station MAVLink stream, read with pymavlink in a thread."""
+
+    def __init__(self):
+        self.port = free_udp_port()
+        self.link = mavutil.mavlink_connection(f'udpin:127.0.0.1:{self.port}',
+                                               source_system=255)
+        self.seen = []      # (monotonic time, armed, (main, sub) mode, landed_state, z up)
+        self._landed = self._z = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            msg = self.link.recv_match(type=['HEARTBEAT', 'EXTENDED_SYS_STATE',
+                                             'LOCAL_POSITION_NED'], blocking=True, timeout=0.2)
+            if msg is None or msg.get_srcSystem() != 1 or msg.get_srcComponent() != 1:
+                continue
+            kind = msg.get_type()
+            if kind == 'EXTENDED_SYS_STATE':
+                self._landed = msg.landed_state
+            elif kind == 'LOCAL_POSITION_NED':
+                self._z = -msg.z
+            else:
+                armed = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.seen.append((time.monotonic(), armed, _mode(msg), self._landed, self._z))
+
+    def since(self, t0):
+        """What was seen from t0 on."""
+        return [s for s in list(self.seen) if s[0] >= t0]
+
+    def close(self):
+        """Stop reading."""
+        self._stop.set()
+        self._thread.join(2)
+        self.link.close()
+
+
+def test_managed_graph_dead_bridge_is_named_and_the_vehicle_lands_on_its_failsafe(
+        launch, test_node, tmp_path):
+    obs = Observer(test_node)
+    reports = []
+    test_node.node.create_subscription(
+        String, '/lifecycle_manager/status',
+        lambda m: reports.append((time.monotonic(), json.loads(m.data))), LATCHED_QOS)
+    gcs = GroundStation()
+    try:
+        graph = start_graph(launch, tmp_path, managed='true',
+                            sim_args=f'--failsafe land --gcs-connection '
+                                     f'udpout:127.0.0.1:{gcs.port}')
+        wait_ready(graph)
+        obs.first(reports, 0.0, lambda r: r['state'] == 'active', 180,
+                  'the manager did not bring the graph up')
+        fly(test_node, obs, 8.0)
+        assert obs.vehicle.armed and obs.vehicle.mode == 'OFFBOARD'
+        graph['mavlink_bridge'].signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        # the manager names the bridge, asks nothing of it, deactivates the planners
+        t_dead, dead = obs.first(reports, t_kill, lambda r: r['dead_node'] is not None, 30,
+                                 'the manager did not report the dead bridge')
+        assert dead['dead_node'] == 'mavlink_bridge', dead
+        assert 'no answer to get_state' in dead['reason']
+        graph.assert_wait_for('managed node mavlink_bridge died', 'lifecycle_manager', 5)
+        final = wait_until(lambda: next((r for _, r in reversed(reports)
+                                         if r['state'] == 'down'), None), 60, 'not taken down')
+        td = final['take_down']
+        assert td['vehicle_flying'] and td['hold'] is None and td['land'] is None, td
+        assert 'offboard-loss failsafe' in td['bridge_lost'], td
+        assert td['deactivated'] == ['beamformer', 'receding_horizon', 'tube_planner',
+                                     'route_listener'], td
+        for name in PLANNERS:
+            assert lifecycle_state(test_node, name) == 'inactive', name
+        # the vehicle's own failsafe: OFFBOARD lost -> AUTO.LAND -> on the ground, disarmed
+        on_ground = mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
+        down = wait_until(lambda: next(
+            (s for s in gcs.since(t_kill) if not s[1] and s[3] == on_ground), None), 180,
+            f'the vehicle did not land and disarm: {gcs.seen[-3:]}')
+        after = gcs.since(t_kill)
+        t_land = next(t for t, _, m, _, _ in after if m == AUTO_LAND)
+        assert all(armed and m == OFFBOARD for t, armed, m, _, _ in gcs.seen
+                   if t_kill - 5.0 < t < t_kill), 'not flying OFFBOARD at the kill'
+        assert t_land < down[0] and down[4] is not None and down[4] < 1.0, down
+        flown = [z for t, _, _, _, z in gcs.seen if t_kill - 5.0 < t < t_kill and z]
+        assert flown and min(flown) > 3.0, flown
+        print(f'dead bridge: reported {t_dead - t_kill:.1f} s after the SIGKILL; AUTO.LAND '
+              f'{t_land - t_kill:.1f} s, on the ground and disarmed {down[0] - t_kill:.1f} s '
+              f'after the SIGKILL (from {min(flown):.0f} m); manager: {json.dumps(td)}')
+        assert graph.respawns == {}
+        codes = graph.shutdown()
+        assert codes.pop('mavlink_bridge') == -signal.SIGKILL
+        assert all(code == 0 for code in codes.values()), codes
+    finally:
+        gcs.close()

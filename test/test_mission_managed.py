@@ -6,6 +6,10 @@ the ambulance starts. The mission must report the manager's take-down (which nod
 hold, then the land), not respawn the node, and end on the ground: mission.json says so, the
 track the runner sampled from /vehicle_state shows the vehicle stopped after the kill (the
 hold) before it came down, and the exit code is 1 (not completed), with the reason.
+
+The bridge is managed too: SIGKILLed, it is the dead node, nothing is asked of it (hold and
+land have nobody to take them) and the runner, which saw the vehicle through the bridge only,
+ends at once with the vehicle left to its own offboard-loss failsafe (said in mission.json).
 """
 
 import csv
@@ -22,10 +26,10 @@ pytestmark = pytest.mark.e2e
 KILL_AT = 12.0
 
 
-def test_managed_mission_takes_the_graph_down_when_a_node_dies(tmp_path, ros_domain):
-    out = tmp_path / 'mission'
+def fly_managed_and_kill(out, node):
+    """Run `risouav mission --managed --kill-node NODE` to its end; (output, mission.json)."""
     cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', *SPEED_ARGS,
-           '--managed',           '--kill-node', 'receding_horizon', '--kill-at', str(KILL_AT)]
+           '--managed', '--kill-node', node, '--kill-at', str(KILL_AT)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:
@@ -33,7 +37,12 @@ def test_managed_mission_takes_the_graph_down_when_a_node_dies(tmp_path, ros_dom
     finally:
         stop_process_group(proc)
     assert proc.returncode == 1, output[-5000:]
-    report = json.loads((out / 'mission.json').read_text())
+    return output, json.loads((out / 'mission.json').read_text())
+
+
+def test_managed_mission_takes_the_graph_down_when_a_node_dies(tmp_path, ros_domain):
+    out = tmp_path / 'mission'
+    output, report = fly_managed_and_kill(out, 'receding_horizon')
     assert report['ended_by'] == 'managed_take_down', report.get('not_completed_because')
     assert not report['completed'] and report['landed'], report.get('safe_end')
     assert report['dead_node'] == 'receding_horizon'
@@ -62,3 +71,21 @@ def test_managed_mission_takes_the_graph_down_when_a_node_dies(tmp_path, ros_dom
     print(f"managed take-down: detected {td['detected_s']:.1f} s after bring-up start, hold "
           f"{td['hold']['sent_s']:.2f} s and land {td['land']['sent_s']:.2f} s after the "
           f"death was seen; landed; track {len(rows)} samples")
+
+
+def test_managed_mission_names_a_dead_bridge_and_leaves_the_vehicle_to_its_failsafe(
+        tmp_path, ros_domain):
+    output, report = fly_managed_and_kill(tmp_path / 'mission', 'mavlink_bridge')
+    assert report['ended_by'] == 'managed_take_down', report.get('not_completed_because')
+    assert report['dead_node'] == 'mavlink_bridge' and not report['completed']
+    assert 'mavlink_bridge died' in report['not_completed_because']
+    assert report['safe_end'].startswith('bridge dead'), report['safe_end']
+    assert 'mavlink_bridge' not in report['processes_respawned']
+    lc = report['lifecycle']
+    assert lc['dead_node'] == 'mavlink_bridge', lc
+    td = lc['take_down']
+    assert td['vehicle_flying'] and td['hold'] is None and td['land'] is None, td
+    assert 'offboard-loss failsafe' in td['bridge_lost'], td
+    assert 'hold and land cannot be asked' in output, output[-3000:]
+    print(f"dead bridge: detected {td['detected_s']:.1f} s after bring-up start; "
+          f"{td['bridge_lost']}; deactivated {td['deactivated']}")

@@ -38,11 +38,14 @@ launch:
 # respawn_delay s. The simulated vehicle, the ambulance, the fault proxy and the recorder are not.
 - arg: {name: respawn, default: "true"}
 - arg: {name: respawn_delay, default: "1.0"}
-# managed:=true (issue 17): route_listener, tube_planner, receding_horizon and beamformer start
-# unconfigured (autostart false) and lifecycle_manager configures, then activates them in that
-# order and bonds with them (get_state every 0.5 s); a managed node that dies is not respawned:
-# the manager makes the bridge hold, then land, and deactivates the others. Default false: the
-# nodes activate themselves and respawn as above.
+# managed:=true (issue 17): mavlink_bridge, route_listener, tube_planner, receding_horizon and
+# beamformer start unconfigured (autostart false); lifecycle_manager configures them in that
+# order, activates the four planner/beamformer nodes in that order and the bridge last (the
+# vehicle hears the companion only once the chain feeding it is up), and bonds with them
+# (get_state every 0.5 s); a managed node that dies is not respawned: the manager makes the
+# bridge hold, then land, and deactivates the others, never the bridge (it refuses while the
+# vehicle flies); a dead bridge leaves the vehicle to its offboard-loss failsafe. Default
+# false: the nodes activate themselves and respawn as above.
 - arg: {name: managed, default: "false"}
 - arg: {name: bond_timeout, default: "4.0"}
 - arg: {name: hold_before_land, default: "5.0"}
@@ -68,11 +71,12 @@ launch:
     pkg: risouav_bridge
     exec: mavlink_bridge
     name: mavlink_bridge
-    respawn: "$(var respawn)"
+    respawn: "$(and $(var respawn) $(not $(var managed)))"
     respawn_delay: "$(var respawn_delay)"
     param:
     - {from: "$(find-pkg-share risouav_bridge)/config/bridge.yaml"}
     - {name: use_sim_time, value: "$(var use_sim_time)"}
+    - {name: autostart, value: "$(not $(var managed))"}
     - {name: connection, value: "$(var bridge_connection)"}
     - {name: signing_key_file, value: "'$(var signing_key)'"}
     - {name: command_key_file, value: "'$(var command_key_file)'"}
@@ -155,7 +159,8 @@ launch:
     - {name: seed, value: "$(var seed)"}
     - {name: phase_mode, value: "$(var phase_mode)"}
 
-# The lifecycle manager of managed:=true (the bridge stays unmanaged: it lands the vehicle).
+# The lifecycle manager of managed:=true (it manages the bridge too, but never deactivates
+# it: the bridge lands the vehicle).
 - node:
     pkg: risouav_bridge
     exec: lifecycle_manager

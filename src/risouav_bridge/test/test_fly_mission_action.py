@@ -68,7 +68,7 @@ class Seen:
 
 
 def stamp(msg):
-    """Seconds of a message's header stamp (the clock of the node that sent it)."""
+    """Return a message's header time in seconds (on the clock of the node that sent it)."""
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 

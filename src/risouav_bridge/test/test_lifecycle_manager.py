@@ -5,7 +5,8 @@ A fake graph plays the managed nodes: each has a lifecycle state that changes on
 lifecycle_msgs state machine allows (unconfigured -configure-> inactive -activate-> active
 -deactivate-> inactive), answers after a delay, and can refuse a transition or die (answer
 nothing from then on). The expected orders and times are written out here, not derived from
-the core.
+the core. The bridge (mavlink_bridge) is one of the managed nodes: configured first, activated
+last, bonded, never deactivated; the fake graph counts its hold and land calls apart.
 """
 
 import pathlib
@@ -15,6 +16,8 @@ from risouav_bridge.run.launcher import LaunchDescription
 from risouav_bridge.run.lifecycle_manager import (ACTIVE, DOWN, FAILED, LifecycleManagerCore,
                                                   NODES)
 from risouav_planner.errors import RisouavError
+
+PLANNERS = ('route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
 
 LAUNCH = pathlib.Path(__file__).resolve().parents[1] / 'launch' / 'mission.launch.yaml'
 
@@ -76,27 +79,44 @@ class FakeGraph:
         self.queue.append((t + self.delay, answer))
 
 
-def test_bring_up_configures_all_in_order_then_activates_all_in_order():
+def test_bring_up_configures_the_bridge_first_and_activates_it_last():
     core = LifecycleManagerCore()
     graph = FakeGraph(core, up_at={'beamformer': 3.0})  # the last node's process is slow
     graph.run(10.0)
     order = [(n, tr) for _, n, tr in graph.log]
-    assert order == [('route_listener', 'configure'), ('tube_planner', 'configure'),
-                     ('receding_horizon', 'configure'), ('beamformer', 'configure'),
+    assert order == [('mavlink_bridge', 'configure'), ('route_listener', 'configure'),
+                     ('tube_planner', 'configure'), ('receding_horizon', 'configure'),
+                     ('beamformer', 'configure'),
                      ('route_listener', 'activate'), ('tube_planner', 'activate'),
-                     ('receding_horizon', 'activate'), ('beamformer', 'activate')]
-    assert NODES == ('route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
+                     ('receding_horizon', 'activate'), ('beamformer', 'activate'),
+                     ('mavlink_bridge', 'activate')]
+    assert NODES == ('mavlink_bridge',) + PLANNERS
     # one transition at a time: each starts after the previous one was answered (0.2 s)
     times = [t for t, _, _ in graph.log]
     assert all(b - a >= 0.2 - 1e-9 for a, b in zip(times, times[1:]))
-    assert times[3] >= 3.0  # beamformer configured only once its services were there
+    assert times[4] >= 3.0  # beamformer configured only once its services were there
     assert core.phase == ACTIVE and set(graph.state.values()) == {'active'}
     status = core.status()
     assert status['state'] == 'active' and status['dead_node'] is None
+    assert status['activation_order'] == list(PLANNERS) + ['mavlink_bridge']
     # services at 3 s, the next get_state within a heartbeat (0.5 s), its answer and each of
-    # the 5 transitions left take 0.3 s (0.2 s delay, seen at the next 0.1 s tick)
-    assert 3.0 + 0.3 + 5 * 0.3 - 0.05 <= status['bring_up_s'] <= 3.0 + 0.5 + 0.3 + 5 * 0.3 + 0.15
+    # the 6 transitions left take 0.3 s (0.2 s delay, seen at the next 0.1 s tick)
+    assert 3.0 + 0.3 + 6 * 0.3 - 0.05 <= status['bring_up_s'] <= 3.0 + 0.5 + 0.3 + 6 * 0.3 + 0.15
     assert graph.bridge == []
+
+
+def test_an_unmanaged_bridge_keeps_the_old_order_and_is_still_told_to_hold_and_land():
+    core = LifecycleManagerCore(nodes=PLANNERS)
+    assert core.bridge is None
+    graph = FakeGraph(core)
+    t = graph.run(10.0, vehicle=lambda t: (True, True, False))
+    assert [(n, tr) for _, n, tr in graph.log] == \
+        [(n, 'configure') for n in PLANNERS] + [(n, 'activate') for n in PLANNERS]
+    graph.dead.add('tube_planner')
+    graph.run(t + 12.0, t=t, vehicle=lambda t: (True, True, False))
+    assert [k for _, k in graph.bridge] == ['hold', 'land']
+    assert core.status()['take_down']['deactivated'] == ['beamformer', 'receding_horizon',
+                                                         'route_listener']
 
 
 def test_a_refused_configure_stops_the_bring_up_with_the_nodes_reason():
@@ -105,13 +125,15 @@ def test_a_refused_configure_stops_the_bring_up_with_the_nodes_reason():
     core.on_node_error('tube_planner', 'configure failed: scenario: no such directory')
     graph.run(10.0)
     order = [(n, tr) for _, n, tr in graph.log]
-    assert order == [('route_listener', 'configure'), ('tube_planner', 'configure')]
+    assert order == [('mavlink_bridge', 'configure'), ('route_listener', 'configure'),
+                     ('tube_planner', 'configure')]
     assert core.phase == FAILED
     failed = core.status()['failed']
     assert failed['node'] == 'tube_planner' and failed['transition'] == 'configure'
     assert 'scenario: no such directory' in failed['reason']
-    assert graph.state == {'route_listener': 'inactive', 'tube_planner': 'unconfigured',
-                           'receding_horizon': 'unconfigured', 'beamformer': 'unconfigured'}
+    assert graph.state == {'mavlink_bridge': 'inactive', 'route_listener': 'inactive',
+                           'tube_planner': 'unconfigured', 'receding_horizon': 'unconfigured',
+                           'beamformer': 'unconfigured'}
     assert graph.bridge == []  # on the ground: nothing to hold or land
     assert any('bring-up stopped: tube_planner configure' in e for _, e in core.events)
 
@@ -153,9 +175,12 @@ def test_a_dead_node_makes_the_bridge_hold_then_land_and_the_rest_deactivate_in_
     deact = [(n, tr) for s, n, tr in graph.log if s >= t_kill]
     assert deact == [('beamformer', 'deactivate'), ('tube_planner', 'deactivate'),
                      ('route_listener', 'deactivate')]
-    assert graph.state == {'route_listener': 'inactive', 'tube_planner': 'inactive',
-                           'receding_horizon': 'active', 'beamformer': 'inactive'}
+    # the bridge stays active (it lands the vehicle); the dead node answers nothing
+    assert graph.state == {'mavlink_bridge': 'active', 'route_listener': 'inactive',
+                           'tube_planner': 'inactive', 'receding_horizon': 'active',
+                           'beamformer': 'inactive'}
     assert td['hold']['ok'] and td['land']['ok'] and td['vehicle_flying']
+    assert td['bridge_lost'] is None
     assert td['deactivated'] == ['beamformer', 'tube_planner', 'route_listener']
     assert abs(td['landed_s'] - (land[0] - hold[0] + 20.0)) < 0.2, td
     assert any('managed node receding_horizon died' in e for _, e in core.events)
@@ -172,6 +197,63 @@ def test_a_node_found_not_active_is_a_failure_too_and_on_the_ground_nothing_is_c
     assert status['state'] == DOWN and graph.bridge == []
     deactivated = status['take_down']['deactivated']
     assert deactivated == ['receding_horizon', 'tube_planner', 'route_listener']
+    assert graph.state['mavlink_bridge'] == 'active'  # on the ground too: not the manager's
+
+
+def test_a_dead_bridge_is_named_nothing_is_asked_of_it_and_the_others_are_deactivated():
+    core = LifecycleManagerCore(heartbeat_period=0.5, bond_timeout=4.0, hold_before_land=5.0)
+    graph = FakeGraph(core)
+    flying = (True, True, False)
+    t = graph.run(10.0, vehicle=lambda t: flying)
+    assert core.phase == ACTIVE
+    graph.dead.add('mavlink_bridge')  # SIGKILLed: no get_state answer, no vehicle_state
+    t_kill = t
+    graph.run(40.0, t=t)
+    status = core.status()
+    assert status['state'] == DOWN and status['dead_node'] == 'mavlink_bridge'
+    assert 'no answer to get_state' in status['reason']
+    assert graph.bridge == []       # no hold, no land: there is no bridge to take them
+    td = status['take_down']
+    assert td['vehicle_flying'] and td['hold'] is None and td['land'] is None
+    assert 'hold and land cannot be asked' in td['bridge_lost']
+    assert 'offboard-loss failsafe' in td['bridge_lost']
+    assert 4.0 <= td['detected_s'] - t_kill <= 4.0 + 0.5 + 0.2 + 0.2, td
+    deact = [(n, tr) for s, n, tr in graph.log if s >= t_kill]
+    assert deact == [('beamformer', 'deactivate'), ('receding_horizon', 'deactivate'),
+                     ('tube_planner', 'deactivate'), ('route_listener', 'deactivate')]
+    assert td['deactivated'] == ['beamformer', 'receding_horizon', 'tube_planner',
+                                 'route_listener']
+    assert status['nodes']['mavlink_bridge'] == 'dead'
+    assert any('managed node mavlink_bridge died' in e and 'failsafe' in e
+               for _, e in core.events)
+
+
+def test_a_refused_planner_activate_leaves_the_bridge_configured_and_silent():
+    core = LifecycleManagerCore()
+    graph = FakeGraph(core, refuse={('receding_horizon', 'activate')})
+    graph.run(15.0)
+    order = [(n, tr) for _, n, tr in graph.log]
+    assert order == [('mavlink_bridge', 'configure'), ('route_listener', 'configure'),
+                     ('tube_planner', 'configure'), ('receding_horizon', 'configure'),
+                     ('beamformer', 'configure'), ('route_listener', 'activate'),
+                     ('tube_planner', 'activate'), ('receding_horizon', 'activate'),
+                     ('tube_planner', 'deactivate'), ('route_listener', 'deactivate')]
+    assert core.phase == FAILED and core.status()['failed']['node'] == 'receding_horizon'
+    assert graph.state == {n: 'inactive' for n in NODES}
+    assert graph.bridge == []
+
+
+def test_a_refused_bridge_activate_takes_the_active_planners_down_again():
+    core = LifecycleManagerCore()
+    graph = FakeGraph(core, refuse={('mavlink_bridge', 'activate')})
+    graph.run(15.0)
+    after = [(n, tr) for _, n, tr in graph.log][10:]  # after 5 configures, 5 activates
+    assert after == [('beamformer', 'deactivate'), ('receding_horizon', 'deactivate'),
+                     ('tube_planner', 'deactivate'), ('route_listener', 'deactivate')]
+    failed = core.status()['failed']
+    assert core.phase == FAILED and failed == dict(failed, node='mavlink_bridge',
+                                                   transition='activate')
+    assert graph.state == {n: 'inactive' for n in NODES}
 
 
 def _processes(**arguments):
@@ -188,7 +270,7 @@ def test_the_mission_launch_file_unmanaged_by_default_managed_on_request():
     assert 'lifecycle_manager' in managed
     for name in NODES:  # the manager takes the graph down instead of respawning
         assert not managed[name].respawn and 'autostart:=false' in managed[name].cmd, name
-    assert managed['mavlink_bridge'].respawn  # the bridge is not managed
+    assert managed['mission_executive'].cmd.count('autostart') == 0  # not a managed node
     assert not _processes(respawn='false')['tube_planner'].respawn
 
 

@@ -63,14 +63,13 @@ import time
 
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from risouav_msgs.msg import (AmbulanceState, GroundCommand, MavlinkPacket, MissionStatus,
                               Setpoint, VehicleState)
 from risouav_planner.auth import CommandVerifier, load_key, Verifier
 from risouav_planner.errors import RisouavError
 from risouav_planner.geo import EnuFrame
-from risouav_planner.ros import Diagnostics, LATCHED_QOS, PublisherGuard, run_node
+from risouav_planner.ros import LATCHED_QOS, ManagedNode, PublisherGuard, run_managed
 from risouav_planner.ros.clock import NodeTime
 from risouav_planner.scenario import load_scenario
 from sensor_msgs.msg import NavSatFix
@@ -144,11 +143,34 @@ STATE_OF_STEP = {
     offboard.FAILSAFE: MissionStatus.FAILSAFE, offboard.ERROR: MissionStatus.ERROR}
 
 
-class MavlinkBridge(Node):
-    """Bridges ROS setpoints and services to PX4 offboard control over MAVLink."""
+class MavlinkBridge(ManagedNode):
+    """
+    Bridges ROS setpoints and services to PX4 offboard control over MAVLink (a managed node).
+
+    configure: parameters, the scenario, the offboard and telemetry cores, the publishers, the
+    MAVLink link and its receiver (the vehicle's state is known, TIMESYNC answered; nothing
+    of it is published while inactive). activate: the setpoint stream and HEARTBEAT, the
+    services, the subscriptions and the diagnostics timer. deactivate stops them; cleanup
+    closes the link. Deactivate, cleanup and shutdown are refused while the vehicle flies a
+    mission, is armed or is in the air (refuse_deactivate): this is the node that lands it.
+    With `autostart` (default) the node configures and activates itself at start, as before
+    lifecycle nodes.
+    """
 
     def __init__(self):
         super().__init__('mavlink_bridge')
+        self._t0 = time.monotonic()  # the companion's boot clock (time_boot_ms): wall, not sim
+        self._time = NodeTime(self)  # the mission's time: /clock with use_sim_time
+        self._diag = self._health    # one /diagnostics status per node, in every state
+        self._seq = self._link = self._rx = self._tx = self._vehicle = None
+        self._running = False        # the receiver runs (configured)
+        self._streaming = False      # the setpoint/HEARTBEAT stream runs (active)
+        self._on_set = None
+
+    # ---- lifecycle -------------------------------------------------------------------------
+
+    def configure(self):
+        """Parameters, scenario, cores, publishers; open the link and start receiving."""
         for name, default, text, read_only, rng in PARAMETERS:
             desc = ParameterDescriptor(description=text, read_only=read_only)
             if rng is not None:
@@ -182,34 +204,25 @@ class MavlinkBridge(Node):
         self._lock = threading.RLock()
         self._counters = {'link_losses': 0, 'handler_errors': 0, 'raw_not_published': 0,
                           'targets_refused': 0}
-        self._t0 = time.monotonic()  # the companion's boot clock (time_boot_ms): wall, not sim
-        self._time = NodeTime(self)  # the mission's time: /clock with use_sim_time
         if self._time.simulated:
             self._counters['before_clock'] = 0  # vehicle messages, setpoints, requests ignored
         self._started = False
         self._last_status = None
         self._transitions_published = 0
+        self._commands = CommandVerifier(Verifier([load_key(p['command_key_file'])])) \
+            if p['command_key_file'] else None
 
-        self._raw_pub = self.create_publisher(MavlinkPacket, 'mavlink/raw', 100) \
-            if p['publish_raw'] else None
-        self._state_pub = self.create_publisher(VehicleState, 'vehicle_state', 10)
-        self._pose_pub = self.create_publisher(PoseStamped, 'vehicle_pose',
-                                               qos_profile_sensor_data)
-        self._status_pub = self.create_publisher(MissionStatus, 'mission_status', LATCHED_QOS)
-        self._diag = Diagnostics(self)
-        self._setpoint_guard = PublisherGuard(self, Setpoint, 'setpoint', self._on_setpoint, 10,
-                                              p['expected_setpoint_publisher'])
-        self._commands = None
-        if p['command_key_file']:
-            self._commands = CommandVerifier(Verifier([load_key(p['command_key_file'])]))
-            self.create_subscription(GroundCommand, '/ground/command', self._on_ground_command,
-                                     10)
+        # lifecycle publishers: what the receiver sees while inactive is not published
+        pub = self.create_lifecycle_publisher
+        self._raw_pub = pub(MavlinkPacket, 'mavlink/raw', 100) if p['publish_raw'] else None
+        self._state_pub = pub(VehicleState, 'vehicle_state', 10)
+        self._pose_pub = pub(PoseStamped, 'vehicle_pose', qos_profile_sensor_data)
+        self._status_pub = pub(MissionStatus, 'mission_status', LATCHED_QOS)
         self._fix_pub = self._frame = None
         if origin is not None:
             self._frame = EnuFrame(origin)
-            self._fix_pub = self.create_publisher(NavSatFix, navsat.UAV_TOPIC, 10)
-            self._amb_fix_pub = self.create_publisher(NavSatFix, navsat.AMBULANCE_TOPIC, 10)
-            self.create_subscription(AmbulanceState, 'ambulance/state', self._on_ambulance, 10)
+            self._fix_pub = pub(NavSatFix, navsat.UAV_TOPIC, 10)
+            self._amb_fix_pub = pub(NavSatFix, navsat.AMBULANCE_TOPIC, 10)
             self._counters['fixes_invalid'] = 0
             self.get_logger().info(
                 f'scenario origin {origin.lat:.7f}, {origin.lon:.7f}, {origin.alt:g} m: '
@@ -217,10 +230,8 @@ class MavlinkBridge(Node):
         else:
             self.get_logger().info('no scenario origin: no NavSatFix published (uav/fix, '
                                    'ambulance/fix need `origin` in the scenario)')
-        self.create_service(Trigger, '~/start_mission', self._srv(self._seq.start))
-        self.create_service(Trigger, '~/hold', self._srv(self._seq.hold))
-        self.create_service(Trigger, '~/land', self._srv(self._seq.land))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._on_set = self._on_set_parameters   # removed again at cleanup
+        self.add_on_set_parameters_callback(self._on_set)
 
         self._link = MavlinkLink(
             p['connection'], p['source_system'], p['source_component'],
@@ -229,13 +240,66 @@ class MavlinkBridge(Node):
             on_packet=self._on_packet if self._raw_pub is not None else None)
         self._running = True
         self._rx = threading.Thread(target=self._receive_loop, daemon=True)
-        self._tx = threading.Thread(target=self._stream_loop, daemon=True)
         self._rx.start()
-        self._tx.start()
-        self.create_timer(1.0, self._on_diagnostics)
         self.get_logger().info(
             f"MAVLink on {p['connection']} (port {self._link.local_port}), setpoints at "
             f"{p['setpoint_rate']:.0f} Hz, signing {'on' if self._link.signing else 'off'}")
+
+    def activate(self):
+        """Services, subscriptions, the diagnostics timer; start the setpoint stream."""
+        p = self._p
+        self._setpoint_guard = PublisherGuard(self, Setpoint, 'setpoint', self._on_setpoint, 10,
+                                              p['expected_setpoint_publisher'])
+        if self._commands is not None:
+            self.create_subscription(GroundCommand, '/ground/command', self._on_ground_command,
+                                     10)
+        if self._frame is not None:
+            self.create_subscription(AmbulanceState, 'ambulance/state', self._on_ambulance, 10)
+        self.create_service(Trigger, '~/start_mission', self._srv(self._seq.start))
+        self.create_service(Trigger, '~/hold', self._srv(self._seq.hold))
+        self.create_service(Trigger, '~/land', self._srv(self._seq.land))
+        self.create_timer(1.0, self._on_diagnostics)
+        self._streaming = True
+        self._tx = threading.Thread(target=self._stream_loop, daemon=True)
+        self._tx.start()
+
+    def deactivate(self):
+        """Stop the setpoint stream and HEARTBEAT (never while flying: refuse_deactivate)."""
+        self._stop_stream()
+        self.get_logger().info('setpoint stream and HEARTBEAT stopped (inactive)')
+
+    def cleanup(self):
+        """Stop both threads and close the link."""
+        self._stop_stream()
+        self._running = False
+        if self._rx is not None:
+            self._rx.join(timeout=2.0)
+            self._rx = None
+        if self._on_set is not None:
+            self.remove_on_set_parameters_callback(self._on_set)
+            self._on_set = None
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
+    def refuse_deactivate(self):
+        """Refuse to stop while the vehicle flies or is armed: this node lands it."""
+        step = self._seq.step if self._seq is not None else None
+        v = self._vehicle
+        # a FAILSAFE in the air (loitering, waiting to resume) counts: telemetry says so
+        airborne = v is not None and (v.armed or v.landed_state in (
+            px4.MAV_LANDED_STATE_IN_AIR, px4.MAV_LANDED_STATE_TAKEOFF,
+            px4.MAV_LANDED_STATE_LANDING))
+        if step in offboard.RUNNING + offboard.FLYING + (offboard.LANDING,) or airborne:
+            return (f'the vehicle is flying ({step}): the bridge is the node that lands it; '
+                    'land it (~/land) and stop the bridge once LANDED')
+        return None
+
+    def _stop_stream(self):
+        self._streaming = False
+        if self._tx is not None:
+            self._tx.join(timeout=2.0)
+            self._tx = None
 
     # ---- parameters and services -----------------------------------------------------------
 
@@ -323,17 +387,17 @@ class MavlinkBridge(Node):
             self._p['target_system'], self._p['target_component'], command, 0, *params))
         self.get_logger().info(f'sent command {command} params {params[:3]}')
 
-    def _is_running(self):
-        return self._running
+    def _is_streaming(self):
+        return self._streaming
 
     def _stream_loop(self):
         """Setpoint timer: absolute deadlines at setpoint_rate on the node's time; HEARTBEAT."""
         period = 1.0 / self._p['setpoint_rate']
-        if not self._time.wait_started(self._is_running):
-            return  # shut down before /clock ticked
+        if not self._time.wait_started(self._is_streaming):
+            return  # stopped before /clock ticked
         next_tick = self._time.now()
         next_heartbeat = next_tick
-        while self._running:
+        while self._streaming:
             now = self._time.now()
             if now >= next_heartbeat:
                 self._link.send(self._link.mav.heartbeat_encode(
@@ -343,7 +407,7 @@ class MavlinkBridge(Node):
                 with self._lock:
                     self._tick(now)
             except Exception as exc:
-                if self._shutting_down():
+                if self._shutting_down() or not self._streaming:
                     return
                 self._counters['handler_errors'] += 1
                 self.get_logger().error(f'stream tick failed: {exc}', throttle_duration_sec=5.0)
@@ -352,7 +416,7 @@ class MavlinkBridge(Node):
             if delay < -period:  # fell far behind: do not burst to catch up
                 next_tick = self._time.now()
             elif delay > 0:
-                self._time.sleep_until(next_tick, self._is_running)
+                self._time.sleep_until(next_tick, self._is_streaming)
 
     def _tick(self, now):
         v = self._vehicle
@@ -550,15 +614,11 @@ class MavlinkBridge(Node):
                           **values)
 
     def destroy_node(self):
-        """Stop the threads and close the link before the node goes."""
-        self._running = False
-        for thread in (self._rx, self._tx):
-            thread.join(timeout=2.0)
+        """Drop the /clock callback; the base stops the threads and closes the link (cleanup)."""
         self._time.close()
-        self._link.close()
         super().destroy_node()
 
 
 def main(args=None):
     """Entry point of the mavlink_bridge executable."""
-    return run_node(MavlinkBridge, args, threads=1)
+    return run_managed(MavlinkBridge, args)

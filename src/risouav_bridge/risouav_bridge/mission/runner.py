@@ -57,7 +57,9 @@ from risouav_bridge.run.launcher import free_udp_port, launch_file_path, Launch,
 # Processes whose loss does not endanger the flight: the mission flies on and reports them.
 NONCRITICAL = ('mcap_recorder',)
 # the lifecycle manager's nodes: with --managed it, not the runner, takes the graph down
-MANAGED_NODES = ('route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
+MANAGED_NODES = ('mavlink_bridge', 'route_listener', 'tube_planner', 'receding_horizon',
+                 'beamformer')
+BRING_UP_WAIT_S = 300.0  # wall s beyond --ready-timeout for the manager's bring-up
 TRACK_COLUMNS = ['t', 'x', 'y', 'z', 'yaw', 'mt_x', 'mt_y', 'bs', 'los_bsru', 'los_rumt',
                  'los_bsmt', 'snr_db', 'snr_db_reported', 'route_time', 'segment', 'slot',
                  'vx', 'vy', 'vz', 'mode', 'setpoint_x', 'setpoint_y', 'setpoint_z', 'time_boot',
@@ -378,6 +380,8 @@ def run_mission(ns, stop=None):
                 if proc.returncode is not None or time.monotonic() > deadline:
                     raise MissionError(f'{name} did not become ready (exit code '
                                        f'{proc.returncode}); see {log.name}')
+        if getattr(ns, 'managed', False):
+            _wait_managed_bring_up(ns, launch, monitor, report)
         print('graph ready; sending the FlyMission goal (waiting for the Stage 1 tube path)',
               flush=True)
         monitor.send_goal(ns, scenario)
@@ -608,6 +612,37 @@ def _fly(ns, launch, monitor, scenario, report, started, timers):
         time.sleep(0.05)
 
 
+def _wait_managed_bring_up(ns, launch, monitor, report):
+    """
+    With --managed: wait until the lifecycle manager has brought the graph up; raise if not.
+
+    Every managed node prints `ready` unconfigured; the bridge's services and vehicle_state
+    exist only once the manager has activated it (last), so the goal's timeouts start from
+    an active graph, not from a bring-up still loading scenarios. The manager times each
+    transition itself (startup_timeout, transition_timeout); the bound here only catches a
+    manager that is gone.
+    """
+    print('waiting for the lifecycle manager to bring the graph up', flush=True)
+    manager = launch.processes.get('lifecycle_manager')
+    deadline = time.monotonic() + ns.ready_timeout + BRING_UP_WAIT_S
+    while True:
+        monitor.check_stop()
+        with monitor.lock:
+            lc = monitor.lifecycle
+        state = (lc or {}).get('state')
+        if state == 'active':
+            report['lifecycle'] = lc
+            print(f"lifecycle manager: all managed nodes active in {lc['bring_up_s']:.1f} s",
+                  flush=True)
+            return
+        if state in ('taking_down', 'down', 'bring_up_failed'):
+            _managed_take_down(ns, monitor, report)     # raises
+        if manager is None or manager.returncode is not None or time.monotonic() > deadline:
+            raise MissionError('the lifecycle manager did not bring the graph up (state '
+                               f'{state or "unknown"}); see launch.log')
+        time.sleep(0.1)
+
+
 def _managed_take_down(ns, monitor, report):
     """After the lifecycle manager took the graph down: wait for touchdown, then raise."""
     with monitor.lock:
@@ -622,15 +657,30 @@ def _managed_take_down(ns, monitor, report):
     if dead:
         report['dead_node'] = dead
     report['ended_by'] = 'managed_take_down'
+    bridge_lost = (lc.get('take_down') or {}).get('bridge_lost')
+    then = bridge_lost or ('the bridge holds, then lands' if dead else
+                           'whatever was brought up is taken down again')
     print(f"lifecycle manager: {lc['state'].replace('_', ' ')}: "
-          f"{dead or failed.get('node')} ({reason or failed.get('reason', '')}); the bridge "
-          f"holds, then lands", flush=True)
+          f"{dead or failed.get('node')} ({reason or failed.get('reason', '')}); {then}",
+          flush=True)
+    what = f'{dead} died' if dead else f"bring-up failed at {failed.get('node')}"
+    if bridge_lost:
+        # nobody reports the vehicle any more (vehicle_state was the bridge's): no touchdown
+        # to wait for, no land to send
+        report['safe_end'] = 'bridge dead: the vehicle is left to its own offboard-loss failsafe'
+        raise MissionError(f'lifecycle manager took the graph down: {what} ({reason}); '
+                           f'{bridge_lost}')
+    with monitor.lock:
+        never_flew = monitor.vehicle is None
+    if never_flew:  # no vehicle_state ever: the bridge was never activated (it is last)
+        report['safe_end'] = 'managed take-down before the bridge was active: never flew'
+        raise MissionError(f'lifecycle manager took the graph down: {what}'
+                           + (f' ({reason})' if reason else ''))
     deadline = time.monotonic() + ns.abort_land_timeout
     while time.monotonic() < deadline:
         monitor.check_stop()
         with monitor.lock:
-            down = _on_ground(monitor) or (monitor.vehicle is not None and
-                                           not monitor.vehicle.armed)
+            down = _on_ground(monitor) or not monitor.vehicle.armed
             report['lifecycle'] = monitor.lifecycle
         if down:
             report['landed'] = True
@@ -641,7 +691,6 @@ def _managed_take_down(ns, monitor, report):
     else:
         report['safe_end'] = (f'managed take-down: not on the ground within '
                               f'{ns.abort_land_timeout:g} s')
-    what = f'{dead} died' if dead else f"bring-up failed at {failed.get('node')}"
     raise MissionError(f'lifecycle manager took the graph down: {what}'
                        + (f' ({reason})' if reason else ''))
 
@@ -669,8 +718,9 @@ def _end_safely(ns, launch, monitor, stop, report):
     report['flying_at_end'] = bool(flying)
     if report.get('ended_by') == 'managed_take_down':
         # the manager held and landed: no cancel (the executive would hold a landing vehicle);
-        # a landing that did not finish is commanded again, directly
-        if not report.get('landed'):
+        # a landing that did not finish is commanded again, directly (not to a dead bridge)
+        if flying and not report.get('landed') and \
+                not report.get('safe_end', '').startswith('bridge dead'):
             _land_directly(ns, monitor, stop, report, stop.count,
                            time.monotonic() + ns.abort_land_timeout, hold=False)
         return

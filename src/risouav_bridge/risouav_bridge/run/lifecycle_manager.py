@@ -2,11 +2,19 @@
 The lifecycle manager's logic, pure (no rclpy): ordered bring-up, the bond, the safe take-down.
 
 As nav2's lifecycle manager: every managed node is configured in order, then activated in
-order (route_listener, tube_planner, receding_horizon, beamformer). A transition that fails,
-or does not answer within `transition_timeout`, or a node that does not answer get_state within
-`startup_timeout` of the start, stops the bring-up; the report names the node, the transition
-and the node's own reason (its last ERROR on /diagnostics), and whatever was already active is
-deactivated again.
+order. The MAVLink bridge (`bridge`, when it is one of the nodes) is configured first and
+activated last: configured first so that the link is up and the vehicle's state known before
+anything else is brought up (a bad connection stops the bring-up before a planner spends its
+configure); activated last so that the vehicle hears nothing from the companion (no HEARTBEAT,
+no setpoint stream, no start_mission service) until the whole chain that feeds the setpoints
+is active, so a bring-up stopped at a planner never streamed to the vehicle and leaves the
+bridge only configured. The default order is thus configure mavlink_bridge, route_listener,
+tube_planner, receding_horizon, beamformer, then activate route_listener, tube_planner,
+receding_horizon, beamformer, mavlink_bridge. A transition that fails, or does not answer
+within `transition_timeout`, or a node that does not answer get_state within `startup_timeout`
+of the start, stops the bring-up; the report names the node, the transition and the node's own
+reason (its last ERROR on /diagnostics), and whatever was already active is deactivated again
+(never the bridge).
 
 The bond: nav2 uses the bond package (not in the PyPI wheels); here every active node is asked
 its lifecycle state (lifecycle_msgs/GetState) every `heartbeat_period` s. A node that has not
@@ -17,8 +25,11 @@ that answers with a state other than active (it was shut down or failed under us
 The take-down when a managed node dies: if the vehicle is flying (armed, or in the air) the
 bridge is told to hold at once, then to land `hold_before_land` s later; the other nodes are
 deactivated in reverse order (one at a time, each within `transition_timeout`); the report
-names the dead node and why, and says when each step happened. The bridge itself is not
-managed: it is the node that lands the vehicle.
+names the dead node and why, and says when each step happened. The bridge is bonded like the
+others but never deactivated: it is the node that lands the vehicle (and refuses to stop
+while it flies). If the bridge itself dies, hold and land cannot be asked: the report says so
+(take_down.bridge_lost) and the vehicle's own offboard-loss failsafe acts (PX4's
+COM_OF_LOSS_T, as risouav_sim does); the other nodes are deactivated as usual.
 
 The core is driven by `tick(now)`, which returns the Actions to run now, and by the answers
 fed back (`on_state`, `on_transition`, `on_bridge`, `on_vehicle`, `on_node_error`). At most one
@@ -33,7 +44,10 @@ ACTIVE = 'active'
 TAKING_DOWN = 'taking_down'
 DOWN = 'down'                       # taken down after a node died
 FAILED = 'bring_up_failed'          # taken down after a failed bring-up
-NODES = ('route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
+BRIDGE = 'mavlink_bridge'
+NODES = (BRIDGE, 'route_listener', 'tube_planner', 'receding_horizon', 'beamformer')
+BRIDGE_LOST = ("{} died: hold and land cannot be asked; the vehicle's own offboard-loss "
+               'failsafe acts (COM_OF_LOSS_T)')
 GOAL = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive'}
 
 Action = namedtuple('Action', 'kind node transition')  # kind: get_state, change_state, hold, land
@@ -43,10 +57,15 @@ class LifecycleManagerCore:
     """The manager's state machine; times are seconds on the node's clock (sim or steady)."""
 
     def __init__(self, nodes=NODES, heartbeat_period=0.5, bond_timeout=4.0,
-                 transition_timeout=120.0, startup_timeout=120.0, hold_before_land=5.0):
+                 transition_timeout=120.0, startup_timeout=120.0, hold_before_land=5.0,
+                 bridge=BRIDGE):
         if len(set(nodes)) != len(nodes) or not nodes:
             raise ValueError(f'node names must be distinct and not empty: {list(nodes)}')
-        self.nodes = list(nodes)
+        self.bridge = bridge if bridge in nodes else None   # None: the bridge is not managed
+        others = [n for n in nodes if n != self.bridge]
+        first = [self.bridge] if self.bridge else []
+        self.nodes = first + others                         # the configure order
+        self.activation_order = others + first
         self.heartbeat_period = float(heartbeat_period)
         self.bond_timeout = float(bond_timeout)
         self.transition_timeout = float(transition_timeout)
@@ -61,7 +80,7 @@ class LifecycleManagerCore:
         self._asked = {}                 # node -> when get_state was last sent
         self._answered = {}              # node -> when it last answered get_state
         self._plan = [(n, 'configure') for n in self.nodes] + \
-            [(n, 'activate') for n in self.nodes]
+            [(n, 'activate') for n in self.activation_order]
         self._step = 0
         self._t0 = None
         self._flying = False
@@ -70,7 +89,8 @@ class LifecycleManagerCore:
         self._hold_pending = False
         self._final = DOWN
         self._t_dead = 0.0
-        self.report = {'state': self.phase, 'order': list(self.nodes), 'bring_up_s': None,
+        self.report = {'state': self.phase, 'order': list(self.nodes),
+                       'activation_order': list(self.activation_order), 'bring_up_s': None,
                        'failed': None, 'dead_node': None, 'reason': None, 'take_down': None,
                        'nodes': self.states}
 
@@ -231,19 +251,22 @@ class LifecycleManagerCore:
         self.phase = TAKING_DOWN
         self._final = FAILED if bring_up else DOWN
         self._t_dead = now
+        bridge_lost = BRIDGE_LOST.format(node) if not bring_up and node == self.bridge else None
+        hold = self._flying and not bridge_lost   # nobody to ask when the bridge is gone
         if not bring_up:
             self.report.update(dead_node=node, reason=why)
             self._set_state(node, 'dead')
             self._event(now, f'managed node {node} died ({why}): ' +
-                        ('holding, then landing; ' if self._flying else '') +
-                        'deactivating the others')
-        self._down = [n for n in reversed(self.nodes)
-                      if n != node and self.states[n] == 'active']
+                        ('holding, then landing; ' if hold else '') +
+                        (bridge_lost + '; ' if bridge_lost else '') + 'deactivating the others')
+        # reverse activation order; the bridge is never deactivated: it lands the vehicle
+        self._down = [n for n in reversed(self.activation_order)
+                      if n not in (node, self.bridge) and self.states[n] == 'active']
         self.report['take_down'] = {
             'detected_s': round(now - self._t0, 3), 'vehicle_flying': self._flying,
-            'hold': {} if self._flying else None, 'land': None, 'landed_s': None,
-            'deactivated': []}
-        self._hold_pending = self._flying
+            'hold': {} if hold else None, 'land': None, 'landed_s': None,
+            'bridge_lost': bridge_lost, 'deactivated': []}
+        self._hold_pending = hold
         self._pending = {n: p for n, p in self._pending.items() if p[0] == 'change_state'}
 
     def _taking_down(self, now):

@@ -4,12 +4,13 @@ lifecycle_manager: brings the managed nodes up in order, bonds with them, takes 
 A thin rclpy layer on risouav_bridge.run.lifecycle_manager (the logic and the policy are
 documented there): lifecycle_msgs ChangeState/GetState clients per managed node, std_srvs
 Trigger clients for the bridge's `hold` and `land` (the onboard services the mission runner
-uses; no new command path), /vehicle_state to know whether the vehicle is flying, and
+uses; no new command path; the bridge is a managed node too, bonded, never deactivated),
+/vehicle_state to know whether the vehicle is flying, and
 /diagnostics to keep each managed node's last ERROR (the reason a transition failed).
 
 It reports on `~/status` (std_msgs/String, latched: the core's report as JSON: state, nodes,
 bring_up_s, failed, dead_node, reason, take_down {detected_s, hold, land, landed_s,
-deactivated}, events), on /diagnostics (ERROR naming the dead node) and in its log.
+bridge_lost, deactivated}, events), on /diagnostics (ERROR naming the dead node) and in its log.
 
 Every time it feeds the core is the node's time (NodeTime), as its tick timer is: /clock with
 use_sim_time, so that bond_timeout, hold_before_land and the other periods are sim time in a
@@ -47,13 +48,15 @@ class LifecycleManager(Node):
         super().__init__('lifecycle_manager')
         d = ParameterDescriptor
         values = {
-            'node_names': (list(NODES), 'managed nodes, in bring-up order'),
+            'node_names': (list(NODES), 'managed nodes, in bring-up order (the bridge, if one '
+                           'of them, is configured first and activated last)'),
             'heartbeat_period': (0.5, 's between two get_state calls to a node'),
             'bond_timeout': (4.0, 's without an answer to get_state before a node is dead'),
             'transition_timeout': (120.0, 's a configure/activate/deactivate may take'),
             'startup_timeout': (120.0, 's for each node to answer its first get_state'),
             'hold_before_land': (5.0, 's the vehicle holds before the land command'),
-            'bridge': ('/mavlink_bridge', 'node whose ~/hold and ~/land take the vehicle down'),
+            'bridge': ('/mavlink_bridge', 'node whose ~/hold and ~/land take the vehicle down '
+                       '(managed too when its name is in node_names: never deactivated)'),
         }
         p = {}
         for name, (value, text) in values.items():
@@ -62,7 +65,8 @@ class LifecycleManager(Node):
         self._time = NodeTime(self)
         self._core = LifecycleManagerCore(
             list(p['node_names']), p['heartbeat_period'], p['bond_timeout'],
-            p['transition_timeout'], p['startup_timeout'], p['hold_before_land'])
+            p['transition_timeout'], p['startup_timeout'], p['hold_before_land'],
+            bridge=p['bridge'].rstrip('/').rsplit('/', 1)[-1])
         ns = self.get_namespace().rstrip('/')
         self._get = {n: self.create_client(GetState, f'{ns}/{n}/get_state')
                      for n in self._core.nodes}

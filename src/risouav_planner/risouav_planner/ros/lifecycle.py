@@ -1,7 +1,7 @@
 """
 Managed (lifecycle) nodes the RISoUAV way: one pattern for the planners and the beamformer.
 
-A node subclasses ManagedNode and fills four hooks:
+A node subclasses ManagedNode and fills these hooks:
 
 - `configure()`: parameters, the scenario, its lifecycle publishers (`create_lifecycle_publisher`)
   and worker threads. Any exception is the transition's FAILURE: the reason is logged, reported
@@ -13,6 +13,14 @@ A node subclasses ManagedNode and fills four hooks:
   timer, service, client or plain publisher created during activation is destroyed.
 - `cleanup()` (optional): release what configure made beyond ROS entities (worker threads);
   the entities configure created are destroyed by the base.
+- `refuse_deactivate()` (optional): a reason the node must not stop now, or None (the
+  default). While it gives one, deactivate, cleanup and shutdown asked over lifecycle_msgs
+  ChangeState answer false before anything is stopped, and so does an in-process
+  deactivate: the node stays where it is, the reason is logged, reported on /diagnostics
+  (ERROR) and kept in `failure`. The MAVLink bridge refuses while the vehicle flies: it is the
+  node that lands it. (rcl's state machine ends a failed shutdown in finalized, so shutdown is
+  refused at the service, before the state machine sees it.) A process stopped by a signal is
+  not asked.
 
 /diagnostics is the node's health in every state, so it stays an ordinary publisher. The
 read-only parameter `autostart` (default true) keeps the node's old behaviour: `run_managed`
@@ -21,6 +29,7 @@ start-up error (exit 1) as before. With autostart false (`managed:=true` in the 
 file) the node waits unconfigured for a lifecycle manager or any lifecycle_msgs client.
 """
 
+from lifecycle_msgs.msg import Transition
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, TransitionCallbackReturn
@@ -35,6 +44,11 @@ RCLError = rclpy_implementation.RCLError
 _KINDS = (('subscriptions', 'destroy_subscription'), ('timers', 'destroy_timer'),
           ('services', 'destroy_service'), ('clients', 'destroy_client'),
           ('publishers', 'destroy_publisher'))
+# Transitions that stop a configured node (refuse_deactivate is asked first), by id and label.
+_STOPPING = {Transition.TRANSITION_DEACTIVATE: 'deactivate',
+             Transition.TRANSITION_CLEANUP: 'cleanup',
+             Transition.TRANSITION_INACTIVE_SHUTDOWN: 'shutdown',
+             Transition.TRANSITION_ACTIVE_SHUTDOWN: 'shutdown'}
 
 
 def _reason(exc):
@@ -57,6 +71,11 @@ class ManagedNode(LifecycleNode):
         handler = service.callback
 
         def change_state(request, response):
+            label = request.transition.label or _STOPPING.get(request.transition.id, '')
+            if label in _STOPPING.values() and \
+                    self._refused(label, self._state_machine.current_state[1]):
+                response.success = False
+                return response
             try:
                 return handler(request, response)
             except RCLError as exc:
@@ -85,6 +104,10 @@ class ManagedNode(LifecycleNode):
     def cleanup(self):
         """Release what configure made beyond ROS entities, e.g. worker threads (subclass)."""
 
+    def refuse_deactivate(self):
+        """Return why the node must not be stopped now, or None (subclass; default None)."""
+        return None
+
     # ---- helpers -----------------------------------------------------------------------------
 
     def declare_parameter(self, name, value=None, descriptor=None, ignore_override=False):
@@ -110,6 +133,18 @@ class ManagedNode(LifecycleNode):
         self.get_logger().error(self.failure)
         self._health.report('error', self.failure, lifecycle=back_in)
         return FAILURE
+
+    def _refused(self, transition, state):
+        """Ask refuse_deactivate (a configured node in `state`); log and report a refusal."""
+        if self._configured is None:
+            return False
+        reason = self.refuse_deactivate()
+        if not reason:
+            return False
+        self.failure = f'{transition} refused: {reason}'
+        self.get_logger().error(self.failure)
+        self._health.report('error', self.failure, lifecycle=state)
+        return True
 
     def _release(self):
         if self._configured is None:
@@ -164,7 +199,14 @@ class ManagedNode(LifecycleNode):
         super().on_deactivate(state)
 
     def on_deactivate(self, state):
-        """Stop publishing; destroy the subscriptions and timers of the activation."""
+        """
+        Stop publishing; destroy the subscriptions and timers of the activation.
+
+        FAILURE, with nothing stopped, while refuse_deactivate gives a reason: rclpy keeps
+        the node active.
+        """
+        if self._refused('deactivate', 'active'):
+            return FAILURE
         self._stop(state)
         self._health.report('ok', 'deactivated (inactive)', lifecycle='inactive')
         return SUCCESS
