@@ -23,6 +23,10 @@ def _position(state):
     return np.array([state.position.x, state.position.y, state.position.z])
 
 
+def _stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
 def test_setpoint_silence_holds_and_stream_loss_leaves_offboard(procs):  # noqa: F811
     sim, bridge, _ = start_pair(procs, ['--offboard-loss-timeout', '1.0'],
                                 ['auto_start:=true', 'takeoff_altitude:=4.0',
@@ -31,12 +35,17 @@ def test_setpoint_silence_holds_and_stream_loss_leaves_offboard(procs):  # noqa:
     try:
         probe.wait(lambda: probe.step == 'FOLLOWING', 40, 'FOLLOWING after auto_start')
         # planner flies the vehicle east at 3 m/s, then falls silent mid-way
+        seen = len(probe.status)
         for i in range(25):
             probe.publish(0.3 * i, 0.0, 4.0, 3.0, 0.0, 0.0)
             probe.spin(0.1)
         probe.spin(1.0)  # past setpoint_timeout
         assert 'stale' in probe.status[-1].message, probe.status[-1]
-        held = _position(probe.states[-1])
+        # where the vehicle was when the hold began: the last state the bridge had received by
+        # its stale status (both stamped on the bridge's clock; what the probe happens to hold
+        # now is later on a loaded machine)
+        t_hold = _stamp(next(s for s in probe.status[seen:] if 'stale' in s.message))
+        held = _position([s for s in probe.states if _stamp(s) <= t_hold][-1])
         probe.spin(5.0)  # brake, turn round (eq. (1)), come back
         state = probe.states[-1]
         assert state.mode == 'OFFBOARD' and state.armed, state
