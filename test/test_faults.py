@@ -27,7 +27,7 @@ import pytest
 from rclpy.serialization import deserialize_message
 from risouav_bridge.log.mcap_io import read_log
 from risouav_bridge.run.launcher import free_udp_port
-from risouav_fixtures import allocate_domain_id, LAUNCH_SPEED_ARGS, SPEED_ARGS
+from risouav_fixtures import allocate_domain_id, LAUNCH_SPEED_ARGS
 from risouav_msgs.msg import MissionStatus, VehicleState
 SETPOINT_TIMEOUT = 1.0  # the bridge's setpoint_timeout (config/bridge.yaml)
 STREAM_PERIOD = 0.05  # the bridge streams at setpoint_rate = 20 Hz
@@ -362,8 +362,8 @@ def test_lossy_link_mission_completes_within_los_target(ros_domain, tmp_path):
     node-graph target of issue 6).
     """
     out = tmp_path / 'mission'
-    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', *SPEED_ARGS,
-           '--link-loss', '0.2', '--link-latency', '0.05', '--link-jitter', '0.02']
+    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', '--link-loss',
+           '0.2', '--link-latency', '0.05', '--link-jitter', '0.02']
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:

@@ -34,7 +34,7 @@ pytestmark = pytest.mark.e2e
 
 
 class Watcher:
-    """Keeps each telemetry message of the flight with the latest ambulance report."""
+    """Samples the latest telemetry and ambulance report at 10 Hz from the test's own node."""
 
     def __init__(self, test_node):
         self.vehicle = None
@@ -45,35 +45,43 @@ class Watcher:
         node = test_node.node
         node.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
         node.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
-        self._recording = True
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
 
     def _on_vehicle(self, msg):
         self.vehicle = msg
-        a = self.ambulance
-        # the flight under test: from the ambulance leaving R[0] until it arrives; a row per
-        # telemetry message, so that sim time (--speed) samples the flight as densely
-        if self._recording and a is not None and (a.route_time > 0 or a.speed > 0) and \
-                not a.finished:
-            self.rows.append((msg.time_boot, msg.position.x, msg.position.y, msg.position.z,
-                              msg.velocity.x, msg.velocity.y, msg.velocity.z, msg.yaw,
-                              a.position.x, a.position.y, a.route_time))
 
     def _on_mt(self, msg):
         self.ambulance = msg
 
+    def _sample(self):
+        while not self._stop.is_set():
+            v, a = self.vehicle, self.ambulance
+            # the flight under test: from the ambulance leaving R[0] until it arrives
+            if v is not None and a is not None and (a.route_time > 0 or a.speed > 0) and \
+                    not a.finished:
+                self.rows.append((v.time_boot, v.position.x, v.position.y, v.position.z,
+                                  v.velocity.x, v.velocity.y, v.velocity.z, v.yaw,
+                                  a.position.x, a.position.y, a.route_time))
+            time.sleep(0.1)
+
     def stop(self):
-        """Stop keeping rows."""
-        self._recording = False
+        """Stop sampling."""
+        self._stop.set()
+        self._thread.join(2)
 
 
-def start_mission(out, *extra):
+def start_mission(out, *extra, fast=False):
     """
     Start `risouav mission` on dense_urban in its own session; (proc, lines, reader).
 
-    At the test speed (--speed 4 on sim time unless RISOUAV_TEST_SPEED=real).
+    fast: at the test speed (--speed, sim time), for tests of behaviour; the tests of LoS
+    and tracking fly in real time (at --speed 4 the lockstep's lag cost LoS in full-suite
+    runs on two cores).
     """
-    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', *SPEED_ARGS,
-           *extra]
+    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0',
+           *(SPEED_ARGS if fast else []), *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     lines = []
@@ -219,11 +227,9 @@ def test_late_and_stopping_ambulance_still_keeps_los(tmp_path, test_node):
     # issue 7: the recorded planner inputs, replayed into fresh planner nodes with the same
     # seed, give the recorded tube and setpoints again (each from the same ambulance report)
     out = tmp_path / 'reproduced'
-    # replayed 4x faster than recorded: the planners keep up (39 s instead of 120 s, and all
-    # 814 setpoints identical, when measured)
     run = subprocess.run(['risouav', 'log', 'reproduce', report['record'], '--scenario',
-                          SCENARIO, '--out', str(out), '--rate', '4'], capture_output=True,
-                         text=True, timeout=600)
+                          SCENARIO, '--out', str(out)], capture_output=True, text=True,
+                         timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr[-3000:]
     r = json.loads((out / 'reproduce.json').read_text())
     assert r['seed'] == 0 and r['tube_identical'], r
