@@ -2,6 +2,7 @@
 
 import sys
 import threading
+import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
@@ -17,6 +18,21 @@ from risouav_planner.scenario import load_scenario
 LATCHED_QOS = QoSProfile(
     depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# rclpy's signal handler wakes the executors before it shuts the context down: an executor
+# woken by it can raise (a pybind11 cast error, seen at a mission's end) while ok() still holds
+SHUTDOWN_RACE_S = 1.0
+
+
+def _shut_down_within(seconds):
+    """Say whether the default context is, or within `seconds` becomes, shut down."""
+    deadline = time.monotonic() + seconds
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def run_node(node_factory, args=None, threads=1):
@@ -39,9 +55,7 @@ def run_node(node_factory, args=None, threads=1):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a node that cannot start says why, once, and exits non-zero
-        if not rclpy.ok():  # a SIGINT/SIGTERM shut the context down under us: a clean stop
-            pass
-        else:
+        if not _shut_down_within(SHUTDOWN_RACE_S):  # else a SIGINT/SIGTERM stopped us: clean
             print(f'fatal: {exc}', file=sys.stderr, flush=True)
             code = 1
     finally:
