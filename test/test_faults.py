@@ -41,9 +41,10 @@ def test_planner_killed_bridge_holds_then_resumes(launch, test_node, tmp_path):
     """
     Kill receding_horizon (SIGKILL) mid-flight, then restart it.
 
-    Criterion for "holds within 1 s": the bridge reports HOLDING ('setpoints stale') between
-    setpoint_timeout - 0.1 s and setpoint_timeout + 0.25 s after the last setpoint the planner
-    published (the guard runs at every 20 Hz stream tick), and from then on every setpoint it
+    Criterion for "holds within 1 s": the bridge reports HOLDING ('setpoints stale'), stamped
+    between setpoint_timeout - 0.2 s and setpoint_timeout + 0.25 s after the test node received
+    the planner's last setpoint (the guard runs at every 20 Hz stream tick; a late delivery of
+    that setpoint to the test node shortens it), and from then on every setpoint it
     streams is one fixed point: where the vehicle was when the hold began.
     """
     obs = Observer(test_node, raw=True)
@@ -53,13 +54,17 @@ def test_planner_killed_bridge_holds_then_resumes(launch, test_node, tmp_path):
     graph['receding_horizon'].signal(signal.SIGKILL)
     t_kill = time.monotonic()
     wait_until(lambda: graph['receding_horizon'].returncode is not None, 5, 'still running')
-    t_hold, _ = obs.first(obs.status, t_kill, lambda s: s.state == MissionStatus.HOLDING and
-                          'stale' in s.message, 5, 'the bridge did not hold')
+    t_hold, hold = obs.first(obs.status, t_kill, lambda s: s.state == MissionStatus.HOLDING
+                             and 'stale' in s.message, 5, 'the bridge did not hold')
+    # the hold's own stamp (the bridge's clock, real time here) against the wall time the test
+    # node received the last setpoint: the status's delivery to a busy test node is not counted
     t_last = max(t for t, _ in obs.setpoints)
-    after = t_hold - t_last
-    print(f'planner killed: hold {after:.3f} s after the last setpoint '
-          f'(setpoint_timeout {SETPOINT_TIMEOUT} s)')
-    assert SETPOINT_TIMEOUT - 0.1 <= after <= SETPOINT_TIMEOUT + 0.25, after
+    wall_of = time.time() - time.monotonic()
+    stamp = hold.header.stamp.sec + 1e-9 * hold.header.stamp.nanosec
+    after = stamp - (t_last + wall_of)
+    print(f'planner killed: hold {after:.3f} s after the last setpoint by the status stamp, '
+          f'{t_hold - t_last:.3f} s as received (setpoint_timeout {SETPOINT_TIMEOUT} s)')
+    assert SETPOINT_TIMEOUT - 0.2 <= after <= SETPOINT_TIMEOUT + 0.25, after
     at_hold = obs.state_at(t_hold)
     wait_until(lambda: len(obs.since(obs.tx, t_hold + 2 * STREAM_PERIOD)) > 5, 5, 'no hold TX')
     hold_point = obs.since(obs.tx, t_hold + 2 * STREAM_PERIOD)[0][1]

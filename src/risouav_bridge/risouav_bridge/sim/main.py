@@ -11,6 +11,7 @@ of a graph on use_sim_time, run --speed-factor times faster than real time.
 """
 
 import argparse
+import faulthandler
 import signal
 import sys
 
@@ -22,6 +23,8 @@ from risouav_bridge.run.values import boolean
 from risouav_bridge.sim.clock import ClockPublisher
 from risouav_bridge.sim.config import AIRFRAMES, SimConfig, sim_limits
 from risouav_bridge.sim.vehicle import SimVehicle
+
+CLOCK_CLOSE_TIMEOUT_S = 3.0  # the launcher's SIGINT-to-SIGTERM wait is 5 s
 
 
 def build_parser():
@@ -186,14 +189,31 @@ def main(argv=None):
         if clock is not None:
             c.update(clock_published=clock.published, sim_time=round(sim.t, 3),
                      lockstep_held_s=round(sim.lockstep_held_s, 2))
-            clock.close()
         if gcs is not None:
             c.update({f'gcs_{k}': v for k, v in gcs.counters().items()})
         print('risouav_sim stopped: ' + ' '.join(f'{k}={v}' for k, v in c.items()), flush=True)
         link.close()
         if gcs is not None:
             gcs.close()
+        if clock is not None:
+            close_clock(clock)
     return 0
+
+
+def close_clock(clock, timeout=CLOCK_CLOSE_TIMEOUT_S):
+    """
+    Close the /clock participant, or end the process if that hangs.
+
+    A DDS participant's teardown can hang while its peers exit at the same moment (a sim of
+    a two-graph test never printed its report and was SIGKILLed 10 s after SIGINT). Past
+    `timeout` faulthandler's own thread prints every thread's stack and ends the process with
+    code 1, even if the hang holds the GIL: the launcher sees a failed exit, not a kill.
+    """
+    faulthandler.dump_traceback_later(timeout, exit=True)
+    try:
+        clock.close()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
 
 
 if __name__ == '__main__':
