@@ -21,8 +21,8 @@ from geometry_msgs.msg import Point
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.task import Future
 from risouav_msgs.action import FlyMission
 from risouav_msgs.msg import (AmbulanceState, LinkQuality, MissionStatus, Setpoint, TubePath,
                               VehicleState)
@@ -61,21 +61,17 @@ class MissionExecutive(Node):
         self._latest = {}
         self._tube_arrays = None
         self._time = NodeTime(self)
-        topics = MutuallyExclusiveCallbackGroup()
         for msg_type, topic, qos in (
                 (VehicleState, 'vehicle_state', 10), (AmbulanceState, 'ambulance/state', 10),
                 (LinkQuality, 'link_quality', 10), (Setpoint, 'setpoint', 10),
                 (MissionStatus, 'mission_status', LATCHED_QOS),
                 (TubePath, 'tube_path', LATCHED_QOS)):
-            self.create_subscription(msg_type, topic, self._keep(topic), qos,
-                                     callback_group=topics)
-        calls = ReentrantCallbackGroup()
-        self._triggers = {name: self.create_client(Trigger, srv, callback_group=calls)
+            self.create_subscription(msg_type, topic, self._keep(topic), qos)
+        self._triggers = {name: self.create_client(Trigger, srv)
                           for name, srv in SERVICES.items()}
         self._server = ActionServer(
             self, FlyMission, 'fly_mission', execute_callback=self._execute,
-            goal_callback=self._on_goal, cancel_callback=self._on_cancel,
-            callback_group=ReentrantCallbackGroup())
+            goal_callback=self._on_goal, cancel_callback=self._on_cancel)
 
     # ---- inputs ----------------------------------------------------------------------------
 
@@ -132,12 +128,26 @@ class MissionExecutive(Node):
         self.get_logger().info('cancel requested: holding, then landing')
         return CancelResponse.ACCEPT
 
-    def _execute(self, goal_handle):
-        try:
-            return self._run(goal_handle)
-        finally:
+    async def _execute(self, goal_handle):
+        # The mission loop runs on a thread of its own and the executor's one thread serves
+        # every topic, answer, goal and cancel meanwhile: rclpy's MultiThreadedExecutor cost
+        # this node 28 % of a core in a real-time mission.
+        done = Future(executor=self.executor)
+        done.add_done_callback(lambda _: None)  # a done callback wakes the executor at once
+
+        def work():
+            try:
+                result, error = self._run(goal_handle), None
+            except BaseException as exc:  # noqa: B036 - handed to the awaiting task
+                result, error = None, exc
             with self._lock:
                 self._active = False
+            if error is None:
+                done.set_result(result)
+            else:
+                done.set_exception(error)
+        threading.Thread(target=work, name='fly_mission', daemon=True).start()
+        return await done
 
     def _running(self):
         return rclpy.ok(context=self.context)
@@ -270,4 +280,4 @@ def _result(summary):
 
 def main(args=None):
     """Entry point of the mission_executive executable."""
-    return run_node(MissionExecutive, args, threads=4)
+    return run_node(MissionExecutive, args)
