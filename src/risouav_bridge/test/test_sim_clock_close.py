@@ -37,6 +37,6 @@ def test_a_close_that_returns_goes_on():
 def test_a_close_that_hangs_ends_the_process_with_its_stack():
     p, wall = run_child('hang')
     assert p.returncode == 1, (p.returncode, p.stdout, p.stderr)
-    assert 'not closed' not in p.stdout and 'closed' not in p.stdout
+    assert 'closed' not in p.stdout, p.stdout  # neither 'closed' nor 'not closed'
     assert 'Timeout' in p.stderr and 'in close' in p.stderr, p.stderr
     assert wall < 30, wall
