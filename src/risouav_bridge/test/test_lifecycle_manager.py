@@ -186,6 +186,43 @@ def test_a_dead_node_makes_the_bridge_hold_then_land_and_the_rest_deactivate_in_
     assert any('managed node receding_horizon died' in e for _, e in core.events)
 
 
+def test_on_sim_time_a_node_is_dead_only_after_bond_timeout_of_wall_time_too():
+    """
+    Node time runs at 4x the wall clock.
+
+    A node silent for 8 s of node time (2 s of wall time: a process starved of CPU) answers
+    again and stays; one silent for good is dead once 4 s of wall time have passed, 16 s of
+    node time.
+    """
+    for starved_for, dead in ((8.0, False), (None, True)):
+        clock = {'t': 0.0}
+        core = LifecycleManagerCore(heartbeat_period=0.5, bond_timeout=4.0,
+                                    hold_before_land=5.0, wall=lambda: clock['t'] / 4.0)
+        graph = FakeGraph(core)
+
+        def flying(t):
+            clock['t'] = t
+            return (True, True, False)
+        t = graph.run(10.0, vehicle=flying)
+        assert core.phase == ACTIVE
+        graph.dead.add('receding_horizon')
+        t_kill = t
+        if starved_for is not None:
+            t = graph.run(t_kill + starved_for, t=t, vehicle=flying)
+            graph.dead.discard('receding_horizon')
+        graph.run(t_kill + 40.0, t=t, vehicle=flying)
+        status = core.status()
+        hold = [s for s, k in graph.bridge if k == 'hold']
+        if not dead:
+            assert core.phase == ACTIVE and status['dead_node'] is None, status
+            assert hold == []
+            continue
+        assert status['dead_node'] == 'receding_horizon', status
+        assert 'wall' in status['reason'], status['reason']
+        # 4 s of wall time (16 s of node time) + a heartbeat period and two ticks
+        assert 16.0 <= hold[0] - t_kill <= 16.0 + 0.5 + 0.2 + 0.4, hold[0] - t_kill
+
+
 def test_a_node_found_not_active_is_a_failure_too_and_on_the_ground_nothing_is_commanded():
     core = LifecycleManagerCore()
     graph = FakeGraph(core)

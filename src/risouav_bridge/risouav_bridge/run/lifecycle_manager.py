@@ -20,7 +20,9 @@ The bond: nav2 uses the bond package (not in the PyPI wheels); here every active
 its lifecycle state (lifecycle_msgs/GetState) every `heartbeat_period` s. A node that has not
 answered for `bond_timeout` s is dead (a SIGKILLed process answers nothing; its DDS endpoints
 linger for the participant lease, 20 s, so the graph alone would see it late), and so is a node
-that answers with a state other than active (it was shut down or failed under us).
+that answers with a state other than active (it was shut down or failed under us). Given a
+steady `wall` clock, the silence must also last bond_timeout of wall time: on sim time at F
+times real time, a live node starved of CPU for 4/F s is not dead.
 
 The take-down when a managed node dies: if the vehicle is flying (armed, or in the air) the
 bridge is told to hold at once, then to land `hold_before_land` s later; the other nodes are
@@ -58,7 +60,7 @@ class LifecycleManagerCore:
 
     def __init__(self, nodes=NODES, heartbeat_period=0.5, bond_timeout=4.0,
                  transition_timeout=120.0, startup_timeout=120.0, hold_before_land=5.0,
-                 bridge=BRIDGE):
+                 bridge=BRIDGE, wall=None):
         if len(set(nodes)) != len(nodes) or not nodes:
             raise ValueError(f'node names must be distinct and not empty: {list(nodes)}')
         self.bridge = bridge if bridge in nodes else None   # None: the bridge is not managed
@@ -68,6 +70,11 @@ class LifecycleManagerCore:
         self.activation_order = others + first
         self.heartbeat_period = float(heartbeat_period)
         self.bond_timeout = float(bond_timeout)
+        # wall(): seconds of a steady clock, or None. With it a node is dead only once silent
+        # for bond_timeout of wall time too: at --speed F a live node starved of CPU for
+        # 4/F s wall was taken for dead (how late a process answers is wall time)
+        self._wall = wall
+        self._answered_wall = {}
         self.transition_timeout = float(transition_timeout)
         self.startup_timeout = float(startup_timeout)
         self.hold_before_land = float(hold_before_land)
@@ -102,7 +109,7 @@ class LifecycleManagerCore:
             del self._pending[node]
         if label is None:
             return
-        self._answered[node] = now
+        self._answered_at(node, now)
         if self.phase == ACTIVE and label != 'active':
             self._take_down(now, node, f'found {label}, not active')
         elif self.phase == BRINGING_UP or self.states[node] == 'unknown':
@@ -113,7 +120,7 @@ class LifecycleManagerCore:
         if self._pending.get(node, ('', ''))[:2] != ('change_state', transition):
             return
         del self._pending[node]
-        self._answered[node] = now
+        self._answered_at(node, now)
         if ok:
             self._set_state(node, GOAL[transition])
             self._event(now, f'{node}: {transition}d' if transition != 'configure' else
@@ -221,17 +228,25 @@ class LifecycleManagerCore:
             self.phase = ACTIVE
             self.report['bring_up_s'] = round(now - self._t0, 3)
             for node in self.nodes:
-                self._answered[node] = now
+                self._answered_at(node, now)
             self._event(now, f'all {len(self.nodes)} nodes active in '
                         f'{self.report["bring_up_s"]:.1f} s')
         return out
+
+    def _answered_at(self, node, now):
+        self._answered[node] = now
+        if self._wall is not None:
+            self._answered_wall[node] = self._wall()
 
     def _heartbeat(self, now):
         out = []
         for node in self.nodes:
             silent = now - self._answered[node]
-            if silent > self.bond_timeout:
-                self._take_down(now, node, f'no answer to get_state for {silent:.1f} s '
+            silent_wall = self._wall() - self._answered_wall[node] \
+                if self._wall is not None else silent
+            if silent > self.bond_timeout and silent_wall > self.bond_timeout:
+                wall = f', {silent_wall:.1f} s wall' if self._wall is not None else ''
+                self._take_down(now, node, f'no answer to get_state for {silent:.1f} s{wall} '
                                 f'(bond_timeout {self.bond_timeout:g} s)')
                 return []
             out += self._ask(now, node)

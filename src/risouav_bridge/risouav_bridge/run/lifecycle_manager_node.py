@@ -15,9 +15,11 @@ bridge_lost, deactivated}, events), on /diagnostics (ERROR naming the dead node)
 Every time it feeds the core is the node's time (NodeTime), as its tick timer is: /clock with
 use_sim_time, so that bond_timeout, hold_before_land and the other periods are sim time in a
 graph run faster than real time (nav2's bond is on the node clock too), else the steady clock.
+A node is declared dead only once silent for bond_timeout of the steady clock as well.
 """
 
 import json
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import Transition
@@ -66,7 +68,7 @@ class LifecycleManager(Node):
         self._core = LifecycleManagerCore(
             list(p['node_names']), p['heartbeat_period'], p['bond_timeout'],
             p['transition_timeout'], p['startup_timeout'], p['hold_before_land'],
-            bridge=p['bridge'].rstrip('/').rsplit('/', 1)[-1])
+            bridge=p['bridge'].rstrip('/').rsplit('/', 1)[-1], wall=time.monotonic)
         ns = self.get_namespace().rstrip('/')
         self._get = {n: self.create_client(GetState, f'{ns}/{n}/get_state')
                      for n in self._core.nodes}
