@@ -273,15 +273,18 @@ def test_lifecycle_manager_bond_and_hold_before_land_in_sim_time(test_node, sim_
     assert len(beats) >= 5, beats
     period = statistics.median(b - a for a, b in zip(beats, beats[1:]))
     assert 0.4 <= period <= 0.8, period
-    # dead bond_timeout = 4 s of sim time after its last answer (20 s if on the wall clock)
+    # dead once silent for bond_timeout = 4 s of sim time and of wall time (a live node
+    # starved of CPU is not dead): the wall's 4 s are 4 x SPEED s of this test's sim time
     assert len(calls['hold']) == 1 and len(calls['land']) == 1, calls
     detected = calls['hold'][0] - t_last
-    assert 4.0 - 1.0 <= detected <= 4.0 + LAG, detected
+    bond = max(4.0, 4.0 * SPEED)
+    assert bond - 1.0 <= detected <= bond + LAG, detected
     # held hold_before_land = 5 s of sim time, then told to land
     held = calls['land'][0] - calls['hold'][0]
     assert 5.0 - LAG <= held <= 5.0 + LAG, held
     status = statuses[-1]
     assert status['dead_node'] == 'lc_stub', status
+    assert 'wall' in status['reason'], status['reason']
     assert 5.0 <= status['take_down']['land']['sent_s'] <= 5.0 + 0.5, status['take_down']
     print(f'lifecycle_manager: heartbeat {period:.2f} s, dead after {detected:.2f} s, held '
           f'{held:.2f} s (sim time)')
