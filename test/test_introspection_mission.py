@@ -41,17 +41,19 @@ def test_echo_hz_and_param_get_on_a_flying_mission(launch, test_node, tmp_path):
         Setpoint, 'setpoint', lambda m: setpoints.append(time.monotonic()), 50)
     graph = start_graph(launch, tmp_path, **LAUNCH_SPEED_ARGS)
     wait_ready(graph)
-    fly(test_node, obs, 2.0)
+    fly(test_node, obs, 0.5)
 
     def staggered(item):   # participants created in one instant can race for an id
         i, command = item
         time.sleep(1.5 * i)
         return risouav(*command), time.monotonic()
 
+    # hz first: at --speed the route lasts 53/MISSION_SPEED s of wall time, and a loaded
+    # machine takes seconds to start a process; its window must fall within the route
     with ThreadPoolExecutor(max_workers=3) as pool:
-        (echo, _), (hz, t_hz), (param, _) = pool.map(staggered, enumerate([
-            ('topic', 'echo', '/mission_status', '--once', '--spin-time', 20),
+        (hz, t_hz), (echo, _), (param, _) = pool.map(staggered, enumerate([
             ('topic', 'hz', '/setpoint', '--duration', HZ_WINDOW_S, '--spin-time', 20),
+            ('topic', 'echo', '/mission_status', '--once', '--spin-time', 20),
             ('param', 'get', '/mavlink_bridge', 'setpoint_rate', '--spin-time', 20)]))
 
     # echo: one YAML document, the latched status the test node holds too

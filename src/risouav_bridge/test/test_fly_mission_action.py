@@ -84,8 +84,14 @@ def send(client, seen, goal, timeout=30.0):
                         timeout, 'no answer to the goal')
 
 
-def check_feedback(seen, t0, t1, vehicle_near, ambulance_near):
-    """Feedback in [t0, t1]: >= 1 Hz, no gap over 1.5 s, values matching the graph's topics."""
+def check_feedback(seen, t0, t1, vehicle_around, ambulance_around):
+    """
+    Feedback in [t0, t1]: >= 1 Hz, no gap over 1.5 s, values matching the graph's topics.
+
+    A feedback message is matched with the vehicle and ambulance messages the test node
+    received around it: on a busy machine the topics reach the test node with delays of their
+    own, and at --speed the vehicle flies several metres in a tenth of a wall second.
+    """
     items = [(t, f) for t, f in list(seen.feedback) if t0 <= t <= t1]
     span = t1 - t0
     assert len(items) >= span, f'{len(items)} feedback messages in {span:.1f} s'
@@ -96,11 +102,14 @@ def check_feedback(seen, t0, t1, vehicle_near, ambulance_near):
     for t, f in items:
         assert f.state == 'FOLLOW', f.state
         assert 0.0 <= f.route_time <= duration and f.route_duration == pytest.approx(duration)
-        assert abs(f.route_time - ambulance_near(t).route_time) < 1.5, (f.route_time, t)
-        v = vehicle_near(t)
-        assert f.vehicle_mode == v.mode == 'OFFBOARD' and f.armed and not f.landed
-        assert math.dist((f.position.x, f.position.y, f.position.z),
-                         (v.position.x, v.position.y, v.position.z)) < 10.0
+        lag = min(abs(f.route_time - a.route_time) for a in ambulance_around(t))
+        assert lag < 1.5, (f.route_time, t, lag)
+        around = vehicle_around(t)
+        assert f.vehicle_mode == 'OFFBOARD' and f.armed and not f.landed
+        assert all(v.mode == 'OFFBOARD' for v in around), {v.mode for v in around}
+        off = min(math.dist((f.position.x, f.position.y, f.position.z),
+                            (v.position.x, v.position.y, v.position.z)) for v in around)
+        assert off < 10.0, (f.position, t, off)
         assert f.bridge_state in ('FOLLOWING', 'HOLDING'), f.bridge_state
         assert math.isfinite(f.snr_db) and f.snr_db > 0.0, f.snr_db
         assert 0.0 <= f.distance_to_tube_m < 20.0, f.distance_to_tube_m
@@ -135,10 +144,14 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
                           'the ambulance did not get mid-route')
     t_follow = next(t for t, f in list(seen.feedback) if f.state == 'FOLLOW')
 
-    def near(series):
-        return lambda t: min(list(series), key=lambda item: abs(item[0] - t))[1]
+    def around(series):  # what the test node received within 2 s of t (at least the nearest)
+        def near(t):
+            items = list(series)
+            return [m for u, m in items if abs(u - t) <= 2.0] or \
+                [min(items, key=lambda item: abs(item[0] - t))[1]]
+        return near
     rate, gap = check_feedback(seen, max(t_follow + 1.0, t_mid - 10.0), t_mid,
-                               near(seen.vehicle), near(seen.ambulance))
+                               around(seen.vehicle), around(seen.ambulance))
     at_cancel = seen.last(seen.vehicle)
     t_cancel = time.monotonic()
     answer = await_future(first.cancel_goal_async(), 30, 'no answer to the cancel')
