@@ -84,6 +84,20 @@ def send(client, seen, goal, timeout=30.0):
                         timeout, 'no answer to the goal')
 
 
+def on_ground_disarmed(seen):
+    """
+    The vehicle on the ground and disarmed, as the result said, on the test node's own topic.
+
+    The result can reach the test node before the vehicle_state that the executive saw: the
+    topic's newest message is awaited briefly, not read at once.
+    """
+    def done():
+        v = seen.last(seen.vehicle)
+        return v.landed_state == VehicleState.LANDED_STATE_ON_GROUND and not v.armed
+    wait_until(done, 10, 'the result said landed, but vehicle_state is not on the ground '
+               'and disarmed')
+
+
 def check_feedback(seen, t0, t1, vehicle_around, ambulance_around):
     """
     Feedback in [t0, t1]: >= 1 Hz, no gap over 1.5 s, values matching the graph's topics.
@@ -183,8 +197,7 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
     r1 = done_1.result
     assert r1.canceled and not r1.success and r1.landed and r1.ended_by == 'canceled'
     assert r1.not_completed_because == 'canceled'
-    v = seen.last(seen.vehicle)
-    assert v.landed_state == VehicleState.LANDED_STATE_ON_GROUND and not v.armed
+    on_ground_disarmed(seen)
     print(f'goal 1: feedback {rate:.1f} Hz (max gap {gap:.2f} s); canceled at route time '
           f'{CANCEL_AT_ROUTE_TIME} s; held {held_s:.1f} s within {drift:.1f} m; '
           f'on the ground {time.monotonic() - t_land:.0f} s after AUTO.LAND')
@@ -209,8 +222,7 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
                'the ambulance did not drive again')
     seen.first(seen.vehicle, t_goal2, lambda v: v.armed and v.mode == 'OFFBOARD' and
                v.position.z > 20.0, 5, 'the vehicle did not take off again')
-    v = seen.last(seen.vehicle)
-    assert v.landed_state == VehicleState.LANDED_STATE_ON_GROUND and not v.armed
+    on_ground_disarmed(seen)
     fb2 = [f for t, f in seen.after(seen.feedback, t_goal2)]
     assert fb2[-1].state == 'DONE' and any(f.state == 'FOLLOW' for f in fb2)
     print(f'goal 2: succeeded after {r2.duration_s:.0f} s, route time {r2.route_time:.1f} s, '
