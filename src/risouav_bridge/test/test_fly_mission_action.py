@@ -86,7 +86,7 @@ def send(client, seen, goal, timeout=30.0):
 
 def on_ground_disarmed(seen):
     """
-    The vehicle on the ground and disarmed, as the result said, on the test node's own topic.
+    Wait until the test node's own vehicle_state is on the ground and disarmed, as the result said.
 
     The result can reach the test node before the vehicle_state that the executive saw: the
     topic's newest message is awaited briefly, not read at once.
