@@ -150,4 +150,4 @@ class Beamformer(ManagedNode):
 
 def main(args=None):
     """Entry point of the beamformer executable."""
-    return run_managed(Beamformer, args, events=True)
+    return run_managed(Beamformer, args)

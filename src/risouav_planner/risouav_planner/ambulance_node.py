@@ -134,4 +134,4 @@ class Ambulance(Node):
 
 def main(args=None):
     """Entry point of the ambulance executable."""
-    return run_node(Ambulance, args, events=True)
+    return run_node(Ambulance, args)

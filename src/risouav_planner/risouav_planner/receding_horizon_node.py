@@ -253,4 +253,4 @@ class RecedingHorizonNode(ManagedNode):
 
 def main(args=None):
     """Entry point of the receding_horizon executable."""
-    return run_managed(RecedingHorizonNode, args, events=True)
+    return run_managed(RecedingHorizonNode, args)

@@ -135,4 +135,4 @@ class RouteListener(ManagedNode):
 
 def main(args=None):
     """Entry point of the route_listener executable."""
-    return run_managed(RouteListener, args, events=True)
+    return run_managed(RouteListener, args)

@@ -122,4 +122,4 @@ class TubePlanner(ManagedNode):
 
 def main(args=None):
     """Entry point of the tube_planner executable."""
-    return run_managed(TubePlanner, args, events=True)
+    return run_managed(TubePlanner, args)

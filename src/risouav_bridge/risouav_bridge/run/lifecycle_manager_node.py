@@ -193,4 +193,4 @@ class LifecycleManager(Node):
 
 def main(args=None):
     """Entry point of the lifecycle_manager executable."""
-    return run_node(LifecycleManager, args, events=True)
+    return run_node(LifecycleManager, args)

@@ -252,4 +252,4 @@ class ScenePublisher(Node):
 
 def main(args=None):
     """Entry point of the scene_publisher executable."""
-    return run_node(ScenePublisher, args, events=True)
+    return run_node(ScenePublisher, args)

@@ -247,7 +247,7 @@ class ManagedNode(LifecycleNode):
             super().destroy_node()
 
 
-def run_managed(node_class, args=None, events=False):
+def run_managed(node_class, args=None):
     """Run a ManagedNode with run_node; with `autostart` it is configured and active first."""
     def factory():
         node = node_class()
@@ -258,4 +258,4 @@ def run_managed(node_class, args=None, events=False):
                 node.destroy_node()
                 raise
         return node
-    return run_node(factory, args, events=events)
+    return run_node(factory, args)

@@ -9,7 +9,6 @@ import rclpy
 import rclpy.parameter
 from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
                              SingleThreadedExecutor)
-from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from risouav_planner.errors import RisouavError
@@ -36,33 +35,23 @@ def _shut_down_within(seconds):
     return True
 
 
-def run_node(node_factory, args=None, threads=1, events=False):
+def run_node(node_factory, args=None, threads=1):
     """
     Init rclpy, spin the node, and shut down quietly on SIGINT/SIGTERM (Jazzy main()).
 
     One thread by default: no node's callback blocks (planning runs on worker threads), and
-    rclpy's MultiThreadedExecutor costs a core's worth of CPU at 100 Hz of /clock. With
-    `events`, rclpy's EventsExecutor: about a third of the SingleThreadedExecutor's CPU per
-    message (bench/executor_cost.py), for nodes whose callbacks need no message info.
+    rclpy's MultiThreadedExecutor costs a core's worth of CPU at 100 Hz of /clock.
     """
     rclpy.init(args=args)
     node = None
     code = 0
     try:
         node = node_factory()
-        if events:
-            executor = EventsExecutor()
-        elif threads == 1:
-            executor = SingleThreadedExecutor()
-        else:
-            executor = MultiThreadedExecutor(num_threads=threads)
+        executor = (SingleThreadedExecutor() if threads == 1
+                    else MultiThreadedExecutor(num_threads=threads))
         executor.add_node(node)
         node.get_logger().info('ready')
-        if events:  # its spin() does not return once a signal has shut the context down
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            executor.spin()
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # a node that cannot start says why, once, and exits non-zero
