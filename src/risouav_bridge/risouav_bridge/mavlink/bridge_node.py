@@ -77,6 +77,7 @@ from std_srvs.srv import Trigger
 
 from risouav_bridge.mavlink import navsat, offboard, px4, telemetry
 from risouav_bridge.mavlink.link import MavlinkLink
+from risouav_bridge.mavlink.lockstep import PlannerLockstep
 from risouav_bridge.mavlink.safety import finite_target, SafetyFilter
 from risouav_bridge.mavlink.telemetry import TelemetryObserver
 
@@ -200,6 +201,8 @@ class MavlinkBridge(ManagedNode):
         self._seq = offboard.OffboardSequence(
             self._cfg, SafetyFilter(box_min, box_max, world, clearance))
         self._telemetry = TelemetryObserver(p['target_system'], p['target_component'])
+        # with sim time the sim's lockstep waits for the planner too (mavlink.lockstep)
+        self._lockstep = PlannerLockstep() if self._time.simulated else None
         self._vehicle = self._telemetry.vehicle
         self._lock = threading.RLock()
         self._counters = {'link_losses': 0, 'handler_errors': 0, 'raw_not_published': 0,
@@ -459,6 +462,12 @@ class MavlinkBridge(ManagedNode):
                 target = self._seq.stream_target(now, self._vehicle)
                 if target is not None and target is self._seq.setpoint:
                     self._send_target(now, target)  # on the wire now, not at the next tick
+            held = self._lockstep.on_setpoint(now) if self._lockstep is not None else None
+            if held is not None:  # after the setpoint: the sim goes on with it
+                self._answer_timesync(held)
+
+    def _answer_timesync(self, ts1):
+        self._link.send(self._link.mav.timesync_encode(time.monotonic_ns(), ts1))
 
     # ---- MAVLink in ------------------------------------------------------------------------
 
@@ -503,7 +512,11 @@ class MavlinkBridge(ManagedNode):
                 elif kind == telemetry.ACK:
                     self._seq.on_ack(*value, now)
                 elif kind == telemetry.TIMESYNC:
-                    self._link.send(self._link.mav.timesync_encode(time.monotonic_ns(), value))
+                    if self._lockstep is not None:
+                        value = self._lockstep.on_request(
+                            value, now, self._seq.step == offboard.FOLLOWING)
+                    if value is not None:
+                        self._answer_timesync(value)
         if (telemetry.POSITION, None) in events:
             self._publish_state()  # outside the lock: a setpoint arriving meanwhile goes out
         elif self._fix_pub is not None and msg.get_type() == 'GLOBAL_POSITION_INT' and \
@@ -596,6 +609,7 @@ class MavlinkBridge(ManagedNode):
                 self._publish_state()
             values = dict(self._link.counters(), **self._seq.counters,
                           **self._telemetry.counters, **self._counters,
+                          **(self._lockstep.counters if self._lockstep is not None else {}),
                           **{f'setpoints_{k}': n for k, n in
                              self._setpoint_guard.counters.items()})
             if self._commands is not None:
