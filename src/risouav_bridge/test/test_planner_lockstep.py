@@ -13,9 +13,14 @@ class Wall:
         return self.t
 
 
-def test_requests_are_answered_at_once_while_setpoints_are_fresh_or_not_followed():
+def gate_and_wall():
+    """Return a gate (lag 0.25 s, wall_max 1 s) on a hand-moved wall clock, and that clock."""
     wall = Wall()
-    gate = PlannerLockstep(lag=0.25, wall_max=1.0, wall=wall)
+    return PlannerLockstep(lag=0.25, wall_max=1.0, wall=wall), wall
+
+
+def test_requests_are_answered_at_once_while_setpoints_are_fresh_or_not_followed():
+    gate, wall = gate_and_wall()
     assert gate.on_request(1, 0.0, following=True) == 1     # no setpoint yet: not waited for
     assert gate.on_setpoint(0.0) is None
     assert gate.on_request(2, 0.2, following=True) == 2     # 0.2 s old: fresh
@@ -24,8 +29,7 @@ def test_requests_are_answered_at_once_while_setpoints_are_fresh_or_not_followed
 
 
 def test_a_lagging_planner_holds_the_newest_request_until_its_next_setpoint():
-    wall = Wall()
-    gate = PlannerLockstep(lag=0.25, wall_max=1.0, wall=wall)
+    gate, wall = gate_and_wall()
     gate.on_setpoint(10.0)
     wall.t += 0.1
     assert gate.on_request(7, 10.3, following=True) is None    # 0.3 s of sim time old
@@ -39,8 +43,7 @@ def test_a_lagging_planner_holds_the_newest_request_until_its_next_setpoint():
 
 
 def test_a_planner_silent_for_wall_max_of_wall_time_is_not_waited_for():
-    wall = Wall()
-    gate = PlannerLockstep(lag=0.25, wall_max=1.0, wall=wall)
+    gate, wall = gate_and_wall()
     gate.on_setpoint(10.0)
     wall.t += 0.9
     assert gate.on_request(1, 10.5, following=True) is None
