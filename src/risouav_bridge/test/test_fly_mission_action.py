@@ -79,9 +79,18 @@ def await_future(future, timeout, what):
 
 
 def send(client, seen, goal, timeout=30.0):
-    """Send a goal; return its handle (accepted or not)."""
-    return await_future(client.send_goal_async(goal, feedback_callback=seen.on_feedback),
-                        timeout, 'no answer to the goal')
+    """
+    Send a goal from the test node's executor thread; return its handle (accepted or not).
+
+    rclpy's ActionClient stores a goal's future only after the request is out: sent from
+    another thread, a fast answer can be taken first and dropped ("Ignoring unexpected goal
+    response", seen in a full run). On the executor's own thread nothing comes in between.
+    """
+    executor = client._node.executor
+    sent = executor.create_task(
+        lambda: client.send_goal_async(goal, feedback_callback=seen.on_feedback))
+    return await_future(await_future(sent, timeout, 'the goal was not sent'), timeout,
+                        'no answer to the goal')
 
 
 def on_ground_disarmed(seen):
