@@ -78,19 +78,16 @@ def await_future(future, timeout, what):
     return future.result()
 
 
-def send(client, seen, goal, timeout=30.0):
-    """
-    Send a goal from the test node's executor thread; return its handle (accepted or not).
+def request(test_node, call, timeout, what):
+    """Make an action request on the test node's executor thread; return its future."""
+    return await_future(test_node.on_executor(call), timeout, f'{what} was not sent')
 
-    rclpy's ActionClient stores a goal's future only after the request is out: sent from
-    another thread, a fast answer can be taken first and dropped ("Ignoring unexpected goal
-    response", seen in a full run). On the executor's own thread nothing comes in between.
-    """
-    executor = client._node.executor
-    sent = executor.create_task(
-        lambda: client.send_goal_async(goal, feedback_callback=seen.on_feedback))
-    return await_future(await_future(sent, timeout, 'the goal was not sent'), timeout,
-                        'no answer to the goal')
+
+def send(test_node, client, seen, goal, timeout=30.0):
+    """Send a goal; return its handle (accepted or not)."""
+    return await_future(request(test_node, lambda: client.send_goal_async(
+        goal, feedback_callback=seen.on_feedback), timeout, 'the goal'), timeout,
+        'no answer to the goal')
 
 
 def on_ground_disarmed(seen):
@@ -153,15 +150,15 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
     assert client.wait_for_server(timeout_sec=60), 'no /fly_mission action server'
 
     # a goal for another scenario than the graph's is refused
-    assert not send(client, seen, FlyMission.Goal(scenario='open_field')).accepted
+    assert not send(test_node, client, seen, FlyMission.Goal(scenario='open_field')).accepted
 
     # ---- goal 1: flown, then canceled mid-route -------------------------------------------
     t_goal = time.monotonic()
-    first = send(client, seen, FlyMission.Goal(scenario=scenario.name))
+    first = send(test_node, client, seen, FlyMission.Goal(scenario=scenario.name))
     assert first.accepted
-    result_1 = first.get_result_async()
+    result_1 = request(test_node, first.get_result_async, 30, 'the result request')
     # one goal at a time
-    assert not send(client, seen, FlyMission.Goal()).accepted
+    assert not send(test_node, client, seen, FlyMission.Goal()).accepted
     t_mid, _ = seen.first(seen.ambulance, t_goal,
                           lambda a: a.route_time >= CANCEL_AT_ROUTE_TIME, 400,
                           'the ambulance did not get mid-route')
@@ -177,7 +174,8 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
                                around(seen.vehicle), around(seen.ambulance))
     at_cancel = seen.last(seen.vehicle)
     t_cancel = time.monotonic()
-    answer = await_future(first.cancel_goal_async(), 30, 'no answer to the cancel')
+    answer = await_future(request(test_node, first.cancel_goal_async, 30, 'the cancel'), 30,
+                          'no answer to the cancel')
     assert len(answer.goals_canceling) == 1
 
     def held_since():
@@ -213,9 +211,11 @@ def test_fly_mission_cancel_holds_then_lands_and_a_second_goal_completes(launch,
 
     # ---- goal 2, same graph: takes off from the ground again and completes ----------------
     t_goal2 = time.monotonic()
-    second = send(client, seen, FlyMission.Goal(route_time_limit=SECOND_GOAL_ROUTE_TIME))
+    second = send(test_node, client, seen,
+                  FlyMission.Goal(route_time_limit=SECOND_GOAL_ROUTE_TIME))
     assert second.accepted
-    done_2 = await_future(second.get_result_async(), 600, 'no result of the second goal')
+    done_2 = await_future(request(test_node, second.get_result_async, 30,
+                                  'the result request'), 600, 'no result of the second goal')
     r2 = done_2.result
     assert done_2.status == GoalStatus.STATUS_SUCCEEDED, (done_2.status,
                                                           r2.not_completed_because)

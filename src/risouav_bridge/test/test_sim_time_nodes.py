@@ -132,13 +132,17 @@ def test_executive_feedback_elapsed_and_call_timeout_follow_the_clock(test_node,
                    '-p', 'use_sim_time:=true'])
     try:
         assert client.wait_for_server(timeout_sec=30), 'no /fly_mission action server'
-        future = client.send_goal_async(
+        # requests on the executor's thread (BackgroundNode.on_executor: rclpy's race)
+        sent = test_node.on_executor(lambda: client.send_goal_async(
             FlyMission.Goal(), feedback_callback=lambda m: feedback.append(
-                (sim_clock.now(), m.feedback)))
+                (sim_clock.now(), m.feedback))))
+        future = wait_until(lambda: sent.done() and sent.result(), 30, 'goal not sent')
         handle = wait_until(lambda: future.done() and future.result(), 30, 'no goal answer')
         assert handle.accepted
-        handle.get_result_async().add_done_callback(
-            lambda f: results.append((sim_clock.now(), f.result())))
+        requested = test_node.on_executor(handle.get_result_async)
+        result = wait_until(lambda: requested.done() and requested.result(), 30,
+                            'result not requested')
+        result.add_done_callback(lambda f: results.append((sim_clock.now(), f.result())))
         time.sleep(1.5)
         assert not feedback, 'the mission started before the first /clock message'
 

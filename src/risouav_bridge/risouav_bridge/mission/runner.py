@@ -112,13 +112,16 @@ class MissionMonitor(BackgroundNode):
                                takeoff_timeout=float(ns.takeoff_timeout),
                                route_timeout=float(ns.timeout),
                                land_timeout=float(ns.land_timeout))
-        future = self.action.send_goal_async(goal, feedback_callback=self._on_feedback)
+        future = self._request(
+            lambda: self.action.send_goal_async(goal, feedback_callback=self._on_feedback),
+            timeout, 'the goal')
         self._await(future, timeout, 'the goal to be accepted')
         handle = future.result()
         if not handle.accepted:
             raise MissionError('the FlyMission goal was rejected by the mission executive')
         self.goal = handle
-        self._result_future = handle.get_result_async()
+        self._result_future = self._request(handle.get_result_async, timeout,
+                                            'the result request')
         self._result_future.add_done_callback(self._on_result)
 
     def _on_feedback(self, msg):
@@ -134,12 +137,18 @@ class MissionMonitor(BackgroundNode):
         """Cancel the goal in progress (the executive holds, then lands); True if accepted."""
         if self.goal is None or self.result is not None:
             return False
-        future = self.goal.cancel_goal_async()
         try:
+            future = self._request(self.goal.cancel_goal_async, timeout, 'the cancel')
             self._await(future, timeout, 'the cancel to be answered')
         except MissionError:
             return False
         return len(future.result().goals_canceling) > 0
+
+    def _request(self, call, timeout, what):
+        """Send an action request on the executor thread (on_executor); return its future."""
+        sent = self.on_executor(call)
+        self._await(sent, timeout, f'{what} to be sent')
+        return sent.result()
 
     def _await(self, future, timeout, what):
         deadline = time.monotonic() + timeout

@@ -105,6 +105,18 @@ class BackgroundNode:
                     return
                 raise
 
+    def on_executor(self, call):
+        """
+        Run call() on the node's executor thread; return a Future of what it returns.
+
+        For rclpy's ActionClient requests (send_goal_async, cancel_goal_async,
+        get_result_async): it stores a request's future only after the request is out, with no
+        lock, so from another thread a fast answer taken by the executor in between is dropped
+        ("Ignoring unexpected goal response", seen in a full run). On the executor's own thread
+        nothing comes in between.
+        """
+        return self._executor.create_task(call)
+
     def destroy(self):
         """Stop spinning and destroy the node."""
         self._stop.set()
