@@ -2,8 +2,9 @@
 End to end: `risouav mission` as a user runs it, checked from outside over the graph's topics.
 
 The test subscribes to the vehicle's telemetry and the ambulance's reports in the mission's ROS
-domain, samples them at 10 Hz itself, and recomputes LoS and SNR from the map and the channel
-model (risouav_planner.evaluation.metrics), independently of the planner's own flags.
+domain, samples them every 0.1 s of the vehicle's clock itself, and recomputes LoS and SNR
+from the map and the channel model (risouav_planner.evaluation.metrics), independently of the
+planner's own flags.
 """
 
 import json
@@ -34,7 +35,9 @@ pytestmark = pytest.mark.e2e
 
 
 class Watcher:
-    """Samples the latest telemetry and ambulance report at 10 Hz from the test's own node."""
+    """Samples the latest telemetry and ambulance report every 0.1 s of the vehicle's clock."""
+
+    PERIOD = 0.1   # s of time_boot: 10 Hz of the flight in real time and on sim time alike
 
     def __init__(self, test_node):
         self.vehicle = None
@@ -45,43 +48,32 @@ class Watcher:
         node = test_node.node
         node.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
         node.create_subscription(AmbulanceState, 'ambulance/state', self._on_mt, 10)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
-        self._thread.start()
+        self._stopped = False
 
-    def _on_vehicle(self, msg):
-        self.vehicle = msg
+    def _on_vehicle(self, v):
+        self.vehicle = v
+        a = self.ambulance
+        # the flight under test: from the ambulance leaving R[0] until it arrives
+        if self._stopped or a is None or not (a.route_time > 0 or a.speed > 0) or a.finished:
+            return
+        if self.rows and v.time_boot < self.rows[-1][0] + self.PERIOD:
+            return
+        self.rows.append((v.time_boot, v.position.x, v.position.y, v.position.z,
+                          v.velocity.x, v.velocity.y, v.velocity.z, v.yaw,
+                          a.position.x, a.position.y, a.route_time))
 
     def _on_mt(self, msg):
         self.ambulance = msg
 
-    def _sample(self):
-        while not self._stop.is_set():
-            v, a = self.vehicle, self.ambulance
-            # the flight under test: from the ambulance leaving R[0] until it arrives
-            if v is not None and a is not None and (a.route_time > 0 or a.speed > 0) and \
-                    not a.finished:
-                self.rows.append((v.time_boot, v.position.x, v.position.y, v.position.z,
-                                  v.velocity.x, v.velocity.y, v.velocity.z, v.yaw,
-                                  a.position.x, a.position.y, a.route_time))
-            time.sleep(0.1)
-
     def stop(self):
         """Stop sampling."""
-        self._stop.set()
-        self._thread.join(2)
+        self._stopped = True
 
 
-def start_mission(out, *extra, fast=False):
-    """
-    Start `risouav mission` on dense_urban in its own session; (proc, lines, reader).
-
-    fast: at the test speed (--speed, sim time), for tests of behaviour; the tests of LoS
-    and tracking fly in real time (at --speed 4 the lockstep's lag cost LoS in full-suite
-    runs on two cores).
-    """
-    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0',
-           *(SPEED_ARGS if fast else []), *extra]
+def start_mission(out, *extra):
+    """Start `risouav mission` on dense_urban at the test speed in its own session."""
+    cmd = ['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0', *SPEED_ARGS,
+           *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     lines = []
@@ -225,11 +217,12 @@ def test_late_and_stopping_ambulance_still_keeps_los(tmp_path, test_node):
     assert_flight_ok(figures, report, scenario)
     assert report['duration_s'] >= 1.2 * scenario.route.duration + 5 - 1.0
     # issue 7: the recorded planner inputs, replayed into fresh planner nodes with the same
-    # seed, give the recorded tube and setpoints again (each from the same ambulance report)
+    # seed, give the recorded tube and setpoints again (each from the same ambulance report);
+    # at 3x the log's rate (alone: 660 of 660 identical at rate 1 and at rate 3, 86 s and 34 s)
     out = tmp_path / 'reproduced'
     run = subprocess.run(['risouav', 'log', 'reproduce', report['record'], '--scenario',
-                          SCENARIO, '--out', str(out)], capture_output=True, text=True,
-                         timeout=600)
+                          SCENARIO, '--rate', '3', '--out', str(out)], capture_output=True,
+                         text=True, timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr[-3000:]
     r = json.loads((out / 'reproduce.json').read_text())
     assert r['seed'] == 0 and r['tube_identical'], r

@@ -73,7 +73,7 @@ def test_sigterm_mid_flight_lands_stops_everything_and_reports(ros_domain, tmp_p
     completed: false, ended_by SIGTERM, exit code 143, landing commanded.
     """
     out = tmp_path / 'mission'
-    proc, lines, reader = start_mission(out, '--abort-land-timeout', '10', fast=True)
+    proc, lines, reader = start_mission(out, '--abort-land-timeout', '10')
     try:
         wait_until(lambda: any('following the ambulance' in x for x in lines) or
                    proc.poll() is not None, 300, 'the mission did not start following')

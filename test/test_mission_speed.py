@@ -8,8 +8,8 @@ the lockstep never made the graph crawl (at least half of real time), and the mi
 completed and landed. How much faster is the machine's, and the bench measures it: in real
 time the graph takes 1.7 of the two cores, and at --speed 4 this machine kept 1.04-1.49x
 alone (195-199 slots) and 1.06-1.08x in full runs (191-198 slots: a saturated machine skips
-some). LoS is printed, not asserted here: in full-suite runs on two loaded cores the
-lockstep's lag cost LoS (README, "Faster than real time"); the LoS tests fly in real time.
+some). LoS is printed, not asserted here: the LoS tests (test_mission_e2e, the link cut)
+assert it at the same speed, from their own samples of the flight.
 """
 
 import json
