@@ -4,6 +4,7 @@ WS := ros2_ws
 ENV := source $(WS)/env.sh &&
 OUT ?= out/demo
 PYTEST_ARGS ?=
+TEST_WORKERS ?= 2
 
 .PHONY: bootstrap demo test test-container bench clean
 
@@ -13,8 +14,10 @@ bootstrap:
 demo: bootstrap
 	@$(ENV) risouav demo --out $(OUT)
 
+# Two phases (test/run_suite.sh): the tests that fly no mission on TEST_WORKERS workers, then
+# the end-to-end missions one at a time. PYTEST_ARGS go to both (paths, -k, -x, ...).
 test: bootstrap
-	@$(ENV) python -m pytest $(PYTEST_ARGS)
+	@$(ENV) test/run_suite.sh $(TEST_WORKERS) $(PYTEST_ARGS)
 
 # Builds the image (buildah, chroot isolation) and flies a mission against the vehicle in it.
 test-container: bootstrap

@@ -19,9 +19,22 @@ SPEED_ARGS = [] if _SPEED == 'real' else ['--speed', _SPEED]
 LAUNCH_SPEED_ARGS = {} if _SPEED == 'real' else {'use_sim_time': 'true', 'speed': _SPEED}
 
 
+def worker_domain(base, size, salt):
+    """
+    A ROS_DOMAIN_ID in base..base+size-1, in this pytest-xdist worker's own share of them.
+
+    `make test` runs the tests that fly no mission on two workers at once: each worker draws
+    from its own slice, so two tests running side by side never share a domain.
+    """
+    workers = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
+    worker = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+    share = size // workers
+    return base + worker * share + salt % share
+
+
 def allocate_domain_id():
     """Pick a ROS_DOMAIN_ID in 1..100 unlikely to clash with parallel runs or other tests."""
-    return 1 + (os.getpid() * 37 + next(_counter) * 11) % 100
+    return worker_domain(1, 100, os.getpid() * 37 + next(_counter) * 11)
 
 
 @pytest.fixture

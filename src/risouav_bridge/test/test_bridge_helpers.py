@@ -9,13 +9,14 @@ from risouav_bridge.run.launcher import free_udp_port
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from mcap_test_util import Proc  # noqa: E402
+from risouav_fixtures import worker_domain  # noqa: E402
 
 _DOMAIN_BASE = 101
 
 
 def unique_domain():
     """Return a ROS_DOMAIN_ID in 101..199 for this test (the conftest uses 1..100)."""
-    return _DOMAIN_BASE + (os.getpid() * 7 + int(time.monotonic() * 1000)) % 99
+    return worker_domain(_DOMAIN_BASE, 99, os.getpid() * 7 + int(time.monotonic() * 1000))
 
 
 @pytest.fixture

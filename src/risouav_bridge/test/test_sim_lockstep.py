@@ -16,6 +16,7 @@ import time
 from pymavlink import mavutil
 import pytest
 from risouav_bridge.run.launcher import free_udp_port
+from risouav_fixtures import worker_domain
 
 pytestmark = pytest.mark.e2e
 SPEED = 4.0
@@ -47,7 +48,7 @@ def _phase(conn, seconds, answer_delay):
 
 def test_the_sim_waits_for_a_late_companion_and_never_for_a_silent_one(tmp_path):
     port = free_udp_port()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(200 + os.getpid() % 30),
+    env = dict(os.environ, ROS_DOMAIN_ID=str(worker_domain(200, 30, os.getpid())),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     conn = mavutil.mavlink_connection(f'udpin:127.0.0.1:{port}', source_system=1,
                                       source_component=191, dialect='common')
