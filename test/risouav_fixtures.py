@@ -5,6 +5,8 @@ import os
 import shutil
 import subprocess
 import sys
+import time
+from types import SimpleNamespace
 
 import pytest
 
@@ -30,6 +32,10 @@ def worker_domain(base, size, salt):
     worker = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
     share = size // workers
     return base + worker * share + salt % share
+
+
+DENSE_URBAN = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'maps',
+                           'dense_urban')
 
 
 def allocate_domain_id():
@@ -63,3 +69,24 @@ def run_risouav(*args, timeout=60, env=None):
     return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True,
                           timeout=timeout,
                           env=dict(os.environ if env is None else env, PYTHONUNBUFFERED='1'))
+
+
+@pytest.fixture(scope='session')
+def speed4_mission(tmp_path_factory):
+    """
+    `risouav mission maps/dense_urban --seed 0 --speed 4`, flown once per session.
+
+    For the tests that check one plain mission from different sides (its clock in
+    test_mission_speed, its MAVLink signing in test_mavlink_security), so that the suite flies
+    it once. On its own ROS domain. Returns out (the --out dir), returncode, output and wall_s
+    (the test process's own monotonic clock around the whole command); the tests assert.
+    """
+    out = tmp_path_factory.mktemp('speed4') / 'mission'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(allocate_domain_id()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    t0 = time.monotonic()
+    proc = subprocess.run(['risouav', 'mission', DENSE_URBAN, '--out', str(out), '--seed', '0',
+                           '--speed', '4'], env=env, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True, timeout=900)
+    return SimpleNamespace(out=out, returncode=proc.returncode, output=proc.stdout,
+                           wall_s=time.monotonic() - t0)

@@ -13,30 +13,22 @@ assert it at the same speed, from their own samples of the flight.
 """
 
 import json
-import os
-import subprocess
-import time
 
 import pytest
+from risouav_fixtures import DENSE_URBAN as SCENARIO
 from risouav_planner.scenario import load_scenario
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCENARIO = os.path.join(ROOT, 'maps', 'dense_urban')
 SPEED = 4.0
 
 pytestmark = pytest.mark.e2e
 
 
-def test_a_mission_at_speed_4_runs_on_sim_time(tmp_path, ros_domain):
+def test_a_mission_at_speed_4_runs_on_sim_time(speed4_mission):
     route = load_scenario(SCENARIO).route
-    out = tmp_path / 'mission'
-    t0 = time.monotonic()
-    proc = subprocess.run(['risouav', 'mission', SCENARIO, '--out', str(out), '--seed', '0',
-                           '--speed', str(SPEED)], stdout=subprocess.PIPE,
-                          stderr=subprocess.STDOUT, text=True, timeout=900)
-    wall = time.monotonic() - t0
-    assert proc.returncode == 0, proc.stdout[-5000:]
-    report = json.loads((out / 'mission.json').read_text())
+    flown = speed4_mission           # `risouav mission SCENARIO --seed 0 --speed 4`
+    wall = flown.wall_s
+    assert flown.returncode == 0, flown.output[-5000:]
+    report = json.loads((flown.out / 'mission.json').read_text())
     clock = report['clock']
     print(f"--speed {SPEED:g}: LoS {report['los_fraction']:.3f}, slots "
           f"{report['slots_flown']}, tracking {report['tracking_error']}, clock {clock}, "

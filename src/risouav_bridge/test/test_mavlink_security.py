@@ -14,7 +14,6 @@ import glob
 import hashlib
 import json
 import os
-import subprocess
 import sys
 
 from mcap.reader import make_reader
@@ -28,9 +27,7 @@ from test_bridge_helpers import (  # noqa: E402, F401, I100
 
 from risouav_bridge.mavlink import px4  # noqa: E402
 from risouav_bridge.mavlink.link import MavlinkLink  # noqa: E402
-from risouav_fixtures import SPEED_ARGS  # noqa: E402
 
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..', '..'))
 IFLAG_SIGNED = 0x01
 MAGIC_V2 = 0xFD
 
@@ -94,14 +91,9 @@ def _raw_frames(record):
 
 
 @pytest.mark.e2e
-def test_mission_signs_every_frame_both_ways(tmp_path):
-    out = tmp_path / 'mission'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(unique_domain()),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    proc = subprocess.run(['risouav', 'mission', os.path.join(ROOT, 'maps', 'dense_urban'),
-                           '--out', str(out), *SPEED_ARGS], env=env, stdout=subprocess.PIPE,
-                          stderr=subprocess.STDOUT, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stdout[-5000:]
+def test_mission_signs_every_frame_both_ways(speed4_mission):
+    out = speed4_mission.out     # `risouav mission maps/dense_urban --seed 0 --speed 4`
+    assert speed4_mission.returncode == 0, speed4_mission.output[-5000:]
     report = json.loads((out / 'mission.json').read_text())
     assert report['mavlink_signing'] is True and report['completed']
     key_file = out / 'mavlink_signing.key'
