@@ -4,7 +4,7 @@ WS := ros2_ws
 ENV := source $(WS)/env.sh &&
 OUT ?= out/demo
 PYTEST_ARGS ?=
-TEST_WORKERS ?= 2
+TEST_WORKERS ?= 3
 
 .PHONY: bootstrap demo test test-container bench clean
 
