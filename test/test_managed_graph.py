@@ -97,7 +97,13 @@ def test_managed_graph_dead_node_holds_then_lands(launch, test_node, tmp_path):
                              60, 'the bridge did not land')
     assert land.message == 'landing', land.message  # asked for, not the 30 s hold-then-land
     held = [s for t, s in obs.since(obs.states, t_hold) if t < t_land]
-    assert held and all(s.mode == 'OFFBOARD' and s.armed for s in held), 'left OFFBOARD'
+    # the bridge holds in OFFBOARD on a fixed setpoint, or in PX4's Hold (AUTO.LOITER) when
+    # the hold finds it re-establishing OFFBOARD after a vehicle failsafe (a full make test
+    # once stalled the machine for 1 s right after the SIGKILL: "offboard signal lost")
+    modes = {s.mode for s in held}
+    assert held and modes <= {'OFFBOARD', 'AUTO.LOITER'} and all(s.armed for s in held), modes
+    if 'AUTO.LOITER' in modes:
+        print(f'hold: in {sorted(modes)} (a vehicle failsafe came first)')
     at_hold = obs.state_at(t_hold)
     spread = max(np.linalg.norm(_pos(s) - _pos(at_hold)) for s in held)
     assert spread < 2.0 + _speed(at_hold) ** 2 / (2 * 3.0), spread  # braking at 3 m/s^2

@@ -222,7 +222,9 @@ def test_topic_echo_field_and_no_arr(target):
 
 def test_topic_hz_measures_the_publish_rate(target):
     out, windowed = ok_all(('topic', 'hz', '/itest/chatter', '--duration', 5),
-                           ('topic', 'hz', '/itest/chatter', '--duration', 3, '--window', 4))
+                           # 5 s as the other: the duration counts from the subscription,
+                           # and discovery once took 2.7 s of a 3 s run in a full make test
+                           ('topic', 'hz', '/itest/chatter', '--duration', 5, '--window', 4))
     reports = re.findall(r'average rate: ([\d.]+)\n\tmin: ([\d.]+)s max: ([\d.]+)s '
                          r'std dev: ([\d.]+)s window: (\d+)', out)
     assert len(reports) >= 2, out
