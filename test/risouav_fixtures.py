@@ -25,8 +25,8 @@ def worker_domain(base, size, salt):
     """
     A ROS_DOMAIN_ID in base..base+size-1, in this pytest-xdist worker's own share of them.
 
-    `make test` runs the tests that fly no mission on two workers at once: each worker draws
-    from its own slice, so two tests running side by side never share a domain.
+    `make test` runs the tests that fly no mission on several workers at once: each worker
+    draws from its own slice, so two tests running side by side never share a domain.
     """
     workers = int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1'))
     worker = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
@@ -83,10 +83,9 @@ def speed4_mission(tmp_path_factory):
     """
     out = tmp_path_factory.mktemp('speed4') / 'mission'
     env = dict(os.environ, ROS_DOMAIN_ID=str(allocate_domain_id()),
-               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     t0 = time.monotonic()
-    proc = subprocess.run(['risouav', 'mission', DENSE_URBAN, '--out', str(out), '--seed', '0',
-                           '--speed', '4'], env=env, stdout=subprocess.PIPE,
-                          stderr=subprocess.STDOUT, text=True, timeout=900)
-    return SimpleNamespace(out=out, returncode=proc.returncode, output=proc.stdout,
+    proc = run_risouav('mission', DENSE_URBAN, '--out', out, '--seed', 0, '--speed', 4,
+                       timeout=900, env=env)
+    return SimpleNamespace(out=out, returncode=proc.returncode, output=proc.stdout + proc.stderr,
                            wall_s=time.monotonic() - t0)
