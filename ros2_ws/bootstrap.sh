@@ -86,8 +86,21 @@ STEP="install pinned requirements"
 stamp="$VENV/.requirements.sha256"
 want="$(sha256sum "$REQ" | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-    say "installing pinned requirements (first run takes about a minute)"
-    "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"
+    say "installing pinned requirements (first run takes about half a minute)"
+    # uv (pinned in the requirements) installs the same pins as pip in a fifth of the time:
+    # parallel downloads and bytecode compiles. Copies, not hardlinks, since fixup_cmake.py
+    # rewrites files in the venv, which must not reach uv's cache. pip when uv cannot install.
+    uv_pin="$(grep -E '^uv==' "$REQ")"
+    if [ -z "${SSL_CERT_FILE:-}" ] && [ -n "${PIP_CERT:-}" ]; then
+        export SSL_CERT_FILE="$PIP_CERT"  # uv's CA bundle behind a TLS-intercepting proxy
+    fi
+    if "$VENV/bin/python" -m pip install -q --disable-pip-version-check "$uv_pin"; then
+        "$VENV/bin/uv" pip install -q --python "$VENV/bin/python" --link-mode copy \
+            --compile-bytecode ${PIP_FIND_LINKS:+--find-links "$PIP_FIND_LINKS"} -r "$REQ"
+    else
+        say "uv ($uv_pin) did not install: installing with pip (about two minutes)"
+        "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$REQ"
+    fi
     echo "$want" > "$stamp"
     rm -f "$VENV/.cmake-fixup"
 fi
@@ -116,6 +129,7 @@ mkdir -p "$WS/log"
     --symlink-install --merge-install \
     --event-handlers console_cohesion- status- summary+ \
     --cmake-args -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
+    -DRISOUAV_PYTHON_ONLY=ON \
     > "$WS/log/last_build.txt" 2>&1 || { tail -40 "$WS/log/last_build.txt"; false; }
 tail -1 "$WS/log/last_build.txt"
 

@@ -8,6 +8,12 @@ find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(action_msgs REQUIRED)
 
+# rclpy needs only the C typesupports and the Python extension: with RISOUAV_PYTHON_ONLY (set by
+# ros2_ws/bootstrap.sh) the C++ generators, most of the compile, are not run.
+if(RISOUAV_PYTHON_ONLY)
+  list(FILTER AMENT_EXTENSIONS_rosidl_generate_idl_interfaces EXCLUDE REGEX "_cpp:")
+endif()
+
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MapRoute.msg"
   "msg/TubeSphere.msg"
