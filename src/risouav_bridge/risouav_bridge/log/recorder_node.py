@@ -43,6 +43,7 @@ from risouav_bridge.log.mcap_io import BagWriter, ROSBAG2_CHUNK_SIZE
 from risouav_bridge.log.mcap_schema import (import_type, INFINITE_DURATION,
                                             message_definition, SchemaNotFound)
 from risouav_planner.ros import Diagnostics
+from risouav_planner.ros.clock import ClockReceiver
 from risouav_planner.ros.clock import NodeTime
 
 _INFINITE_NS = 9223372036854775807
@@ -406,10 +407,12 @@ def main(args=None):
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    node = clock = None
     code = 0
     try:
         node = McapRecorder()
+        # the EventsExecutor takes every subscription's messages, whatever its callback group
+        clock = ClockReceiver(node) if node.executor_kind != 'events' else None
         if node.executor_kind == 'events':
             executor = EventsExecutor()
         else:
@@ -432,6 +435,8 @@ def main(args=None):
                   flush=True)
             if node.write_error is not None or s['dropped']:
                 code = code or 3
+            if clock is not None:
+                clock.close()
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -12,8 +12,13 @@ would make every stored time meaningless.
 import threading
 import time
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time_source import CLOCK_TOPIC
+from rosgraph_msgs.msg import Clock
 
 # Longest wall wait between two checks of `running` while sleeping (shutdown is noticed).
 WAKE_S = 0.05
@@ -80,3 +85,85 @@ class NodeTime:
         if self._jump is not None:
             self._jump.unregister()
             self._jump = None
+
+
+class _NotOnExecutor(CallbackGroup):
+    """A callback group no executor runs: its entities stay out of the executor's wait set."""
+
+    def can_execute(self, entity):
+        return False
+
+    def beginning_execution(self, entity):
+        return False
+
+    def ending_execution(self, entity):
+        pass
+
+
+class ClockReceiver:
+    """
+    A node's /clock taken on a thread of its own instead of on the node's executor.
+
+    rclpy's executors cost about 600 us of CPU per wake-up (they build a wait set of the whole
+    node each time), so at `--speed 4` /clock, 100 messages a second to each of a mission's
+    eleven processes, took a third of a two-core machine. This thread waits on the /clock
+    subscription alone and sets the node's clocks as rclpy's TimeSource does (its
+    clock_callback), so timers, jump callbacks and NodeTime see the same time; the executor
+    then wakes only when a timer is due or another message comes. The subscription is the
+    node's own (same topic, QoS and node in the graph), in a callback group no executor runs.
+    Only for a node started with use_sim_time; close() before destroying the node.
+    """
+
+    def __init__(self, node):
+        self._ts = node._time_source  # rclpy has no public handle on a node's TimeSource
+        self._stop = False
+        self._thread = None
+        if not self._ts.ros_time_is_active:
+            return
+        node.destroy_subscription(self._ts._clock_sub)
+        self._ts._clock_sub = None
+        # use_sim_time set false then true again: rclpy would subscribe a second time
+        self._ts._subscribe_to_clock_topic = lambda: None
+        group = _NotOnExecutor()
+        self._sub = node.create_subscription(
+            Clock, CLOCK_TOPIC, self._ts.clock_callback,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+            callback_group=group)
+        self._wake = node.create_guard_condition(lambda: None, callback_group=group)
+        self._context = node.context
+        self._thread = threading.Thread(target=self._run, name='clock', daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        sub, wake = self._sub.handle, self._wake.handle
+        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self._context.handle)
+        try:
+            while not self._stop and self._context.ok():
+                with sub, wake:
+                    wait_set.clear_entities()
+                    wait_set.add_subscription(sub)
+                    wait_set.add_guard_condition(wake)
+                    wait_set.wait(int(WAKE_S * 1e9) * 4)
+                    newest = None
+                    while not self._stop:
+                        taken = sub.take_message(Clock, False)
+                        if taken is None:
+                            break
+                        newest = taken[0]
+                if newest is not None:
+                    self._ts.clock_callback(newest)
+        except Exception:  # the context or the node went away under the wait: nothing to tell
+            if not self._stop and self._context.ok():
+                raise
+
+    def close(self):
+        """Stop the thread (before the node is destroyed)."""
+        if self._thread is None:
+            return
+        self._stop = True
+        try:
+            self._wake.trigger()
+        except Exception:
+            pass  # already destroyed: the wait's timeout ends it
+        self._thread.join(timeout=2.0)
+        self._thread = None

@@ -12,6 +12,7 @@ from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from risouav_planner.errors import RisouavError
+from risouav_planner.ros.clock import ClockReceiver
 from risouav_planner.scenario import load_scenario
 
 # Latched topics (route, tube path, markers): late joiners get the last message.
@@ -43,10 +44,11 @@ def run_node(node_factory, args=None, threads=1):
     rclpy's MultiThreadedExecutor costs a core's worth of CPU at 100 Hz of /clock.
     """
     rclpy.init(args=args)
-    node = None
+    node = clock = None
     code = 0
     try:
         node = node_factory()
+        clock = ClockReceiver(node)
         executor = (SingleThreadedExecutor() if threads == 1
                     else MultiThreadedExecutor(num_threads=threads))
         executor.add_node(node)
@@ -59,6 +61,8 @@ def run_node(node_factory, args=None, threads=1):
             print(f'fatal: {exc}', file=sys.stderr, flush=True)
             code = 1
     finally:
+        if clock is not None:
+            clock.close()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -90,6 +94,7 @@ class BackgroundNode:
         overrides = [rclpy.parameter.Parameter('use_sim_time', value=True)] \
             if use_sim_time else []
         self.node = rclpy.create_node(name, context=context, parameter_overrides=overrides)
+        self._clock = ClockReceiver(self.node)
         self._executor = SingleThreadedExecutor(context=context)
         self._executor.add_node(self.node)
         self._stop = threading.Event()
@@ -121,4 +126,5 @@ class BackgroundNode:
         """Stop spinning and destroy the node."""
         self._stop.set()
         self._thread.join(timeout=2)
+        self._clock.close()
         self.node.destroy_node()
