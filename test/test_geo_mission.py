@@ -38,6 +38,7 @@ REAL_CITY = ROOT / 'maps' / 'helsinki'   # OpenStreetMap, with an origin
 # and mm (measured: max 1.1-1.6 cm over 3,872 fixes). Receipt stamps needed 1 m.
 TOLERANCE = 0.1
 LOS_TARGET = 0.99
+FIX_RATE = 10.0   # Hz: mavlink_bridge global_position_rate (its default)
 
 pytestmark = pytest.mark.e2e
 
@@ -120,7 +121,9 @@ def test_georeferenced_mission_fixes_match_the_enu_flight(tmp_path):
     st = st[np.unique(st[:, 0], return_index=True)[1]]   # one row per estimate, in time order
     fixes = [(b, m) for b, (t, m) in zip(boot, bag['/uav/fix']) if start <= t <= end
              and st[0, 0] <= b <= st[-1, 0]]
-    assert len(fixes) > 30 * (end - start), f'{len(fixes)} fixes in {end - start:.0f} s'
+    # a fix for each GLOBAL_POSITION_INT, which the bridge asks for at its global_position_rate
+    assert len(fixes) > 0.9 * FIX_RATE * (end - start), \
+        f'{len(fixes)} fixes in {end - start:.0f} s'
     f0 = fixes[0][1]
     assert f0.header.frame_id == 'uav' and f0.status.status == 0 and f0.status.service == 1
     assert f0.position_covariance_type == 0

@@ -29,6 +29,7 @@ from risouav_bridge.run.launcher import free_udp_port  # noqa: E402
 SETPOINT_RATE = 20.0  # the bridge's default, Hz
 SET_POSITION_TARGET_LOCAL_NED = 84
 HEARTBEAT = 0
+ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT = 30, 32, 33
 
 
 def msgid_of(datagram):
@@ -41,7 +42,7 @@ def msgid_of(datagram):
 
 
 class CountingRelay:
-    """Forward UDP between a vehicle (udpout to `port`) and a udpin bridge; count the bridge's."""
+    """Forward UDP between a vehicle (udpout to `port`) and a udpin bridge; count each side's."""
 
     def __init__(self, bridge_port):
         self.vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -52,15 +53,16 @@ class CountingRelay:
         self.bridge = ('127.0.0.1', bridge_port)
         self.vehicle = None
         self.counts = {}
+        self.vehicle_counts = {}
         self._lock = threading.Lock()
         self._stop = False
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
-    def count(self, msgid):
-        """Return how many packets of msgid the bridge sent so far."""
+    def count(self, msgid, sender='bridge'):
+        """Return how many packets of msgid the bridge (or the vehicle) sent so far."""
         with self._lock:
-            return self.counts.get(msgid, 0)
+            return (self.counts if sender == 'bridge' else self.vehicle_counts).get(msgid, 0)
 
     def _run(self):
         while not self._stop:
@@ -69,6 +71,9 @@ class CountingRelay:
                 data, addr = sock.recvfrom(65535)
                 if sock is self.vehicle_sock:
                     self.vehicle = addr
+                    with self._lock:
+                        key = msgid_of(data)
+                        self.vehicle_counts[key] = self.vehicle_counts.get(key, 0) + 1
                     self.bridge_sock.sendto(data, self.bridge)
                 elif self.vehicle is not None:
                     with self._lock:
@@ -113,11 +118,13 @@ def test_setpoint_and_heartbeat_rates_are_per_sim_second(procs):  # noqa: F811
         probe.wait(lambda: probe.step in ('FOLLOWING', 'HOLDING'), 40, 'FOLLOWING / HOLDING')
         probe.wait(lambda: clock, 10, '/clock at the test')
         marks = []
+        streams = (ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT)
         for _ in range(2):
             marks.append((time.monotonic(), clock[-1], relay.count(SET_POSITION_TARGET_LOCAL_NED),
-                          relay.count(HEARTBEAT)))
+                          relay.count(HEARTBEAT),
+                          [relay.count(m, 'vehicle') for m in streams]))
             probe.spin(5.0)
-        (w0, s0, n0, h0), (w1, s1, n1, h1) = marks
+        (w0, s0, n0, h0, v0), (w1, s1, n1, h1, v1) = marks
         wall, sim_s = w1 - w0, s1 - s0
         sim_rate, wall_rate = (n1 - n0) / sim_s, (n1 - n0) / wall
         print(f'sim time ran {sim_s / wall:.2f} x wall; setpoints {n1 - n0}: {sim_rate:.1f} Hz '
@@ -127,6 +134,14 @@ def test_setpoint_and_heartbeat_rates_are_per_sim_second(procs):  # noqa: F811
         assert 0.75 * SETPOINT_RATE < sim_rate < 1.1 * SETPOINT_RATE, sim_rate
         assert wall_rate > 2.5 * SETPOINT_RATE, wall_rate  # not paced on the wall clock
         assert abs((h1 - h0) - sim_s) <= 2 + 0.1 * sim_s, (h1 - h0, sim_s)
+        # the vehicle's streams per sim second: ATTITUDE and GLOBAL_POSITION_INT at the rates
+        # the bridge asked for (its defaults 30 and 10 Hz, PX4's onboard 100 and 50),
+        # LOCAL_POSITION_NED at the autopilot's own 30 Hz
+        got = [(b - a) / sim_s for a, b in zip(v0, v1)]
+        print(f'vehicle streams per sim s: ATTITUDE {got[0]:.1f}, LOCAL_POSITION_NED '
+              f'{got[1]:.1f}, GLOBAL_POSITION_INT {got[2]:.1f}')
+        for rate, want in zip(got, (30.0, 30.0, 10.0)):
+            assert 0.8 * want < rate < 1.1 * want, (got, rate, want)
         assert probe.states[-1].link_alive and probe.step in ('FOLLOWING', 'HOLDING')
     finally:
         probe.close()

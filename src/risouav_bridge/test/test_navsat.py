@@ -193,7 +193,7 @@ def test_bridge_publishes_the_fixes_of_the_uav_and_the_ambulance(procs, tmp_path
     probe = RosProbe(int(procs.env['ROS_DOMAIN_ID']))
     try:
         fixes, amb, AmbulanceState = _fix_probe(probe)
-        probe.wait(lambda: len(fixes['uav']) >= 100 and len(probe.states) >= 60, 30,
+        probe.wait(lambda: len(fixes['uav']) >= 100 and len(probe.states) >= 60, 60,
                    'uav/fix and vehicle_state')
         f = fixes['uav'][-1]
         assert f.header.frame_id == 'uav' and f.status.status == 0 and f.status.service == 1

@@ -3,8 +3,10 @@ mavlink_bridge: the link between the ROS graph and a PX4-style autopilot over MA
 
 A thin node around pure cores: `link` (the MAVLink 2 endpoint that counts and drops
 garbage), `px4` (mode words, masks, ENU <-> NED), `telemetry` (what the received messages say
-of the vehicle), `offboard` (the offboard sequence and setpoint guard) and `safety` (the
-setpoint safety filter). ENU in ROS, NED only in the MAVLink messages built here.
+of the vehicle), `offboard` (the offboard sequence and setpoint guard), `safety` (the
+setpoint safety filter) and `stream_rates` (the ATTITUDE and GLOBAL_POSITION_INT rates it asks
+the autopilot for on every link and boot). ENU in ROS, NED only in the MAVLink messages built
+here.
 
 Fault policy: every fault ends in a safe state the bridge reports honestly on mission_status
 and /diagnostics, and the mission resumes when it can. "Resumes" means: with
@@ -75,10 +77,11 @@ from risouav_planner.scenario import load_scenario
 from sensor_msgs.msg import NavSatFix
 from std_srvs.srv import Trigger
 
-from risouav_bridge.mavlink import navsat, offboard, px4, telemetry
+from risouav_bridge.mavlink import navsat, offboard, px4, stream_rates, telemetry
 from risouav_bridge.mavlink.link import MavlinkLink
 from risouav_bridge.mavlink.lockstep import PlannerLockstep
 from risouav_bridge.mavlink.safety import finite_target, SafetyFilter
+from risouav_bridge.mavlink.stream_rates import StreamRates
 from risouav_bridge.mavlink.telemetry import TelemetryObserver
 
 PARAMETERS = [
@@ -92,6 +95,11 @@ PARAMETERS = [
      None),
     ('setpoint_rate', 20.0, 'Hz at which setpoints are streamed to the autopilot', True,
      (1.0, 50.0)),
+    ('attitude_rate', 30.0, 'Hz of ATTITUDE asked of the autopilot on every link and boot '
+     '(SET_MESSAGE_INTERVAL; its yaw goes with each LOCAL_POSITION_NED); 0 = the '
+     "autopilot's own rate", True, (0.0, 500.0)),
+    ('global_position_rate', 10.0, 'Hz of GLOBAL_POSITION_INT (uav/fix) asked of the autopilot '
+     "on every link and boot; 0 = the autopilot's own rate", True, (0.0, 500.0)),
     ('link_timeout', 3.0, 's without HEARTBEAT before the link counts as lost (and no other '
      'message for 1 s: a lossy link that drops a few HEARTBEATs is not lost)', False,
      (0.5, 60.0)),
@@ -203,6 +211,10 @@ class MavlinkBridge(ManagedNode):
         self._telemetry = TelemetryObserver(p['target_system'], p['target_component'])
         # with sim time the sim's lockstep waits for the planner too (mavlink.lockstep)
         self._lockstep = PlannerLockstep() if self._time.simulated else None
+        self._rates = StreamRates({stream_rates.ATTITUDE: p['attitude_rate'],
+                                   stream_rates.GLOBAL_POSITION_INT: p['global_position_rate']},
+                                  p['command_timeout'], p['command_attempts'])
+        self._rates_link = None  # link_up_time the rates were asked on
         self._vehicle = self._telemetry.vehicle
         self._lock = threading.RLock()
         self._counters = {'link_losses': 0, 'handler_errors': 0, 'raw_not_published': 0,
@@ -430,6 +442,11 @@ class MavlinkBridge(ManagedNode):
             self._counters['link_losses'] += 1
             self.get_logger().warn(f'link to the vehicle lost (no HEARTBEAT for '
                                    f'{now - v.heartbeat_time:.1f} s)')
+        if alive and v.link_up_time != self._rates_link:  # a new link: ask for the rates
+            self._rates_link = v.link_up_time
+            self._rates.restart()
+        for command, params in self._rates.update(now):
+            self._send_command(command, params)
         if self._p['auto_start'] and not self._started and alive and v.position is not None:
             self._started = True
             self._seq.start(now, v)
@@ -509,8 +526,10 @@ class MavlinkBridge(ManagedNode):
                     self.get_logger().warn(value)
                 elif kind == telemetry.REBOOT:
                     self._seq.on_reboot(now, self._vehicle)
+                    self._rates.restart()  # a new boot streams its defaults
                 elif kind == telemetry.ACK:
                     self._seq.on_ack(*value, now)
+                    self._rates.on_ack(*value, now)
                 elif kind == telemetry.TIMESYNC:
                     if self._lockstep is not None:
                         value = self._lockstep.on_request(
@@ -610,6 +629,8 @@ class MavlinkBridge(ManagedNode):
             values = dict(self._link.counters(), **self._seq.counters,
                           **self._telemetry.counters, **self._counters,
                           **(self._lockstep.counters if self._lockstep is not None else {}),
+                          **self._rates.counters,
+                          **{f'rate_{k}': s for k, s in self._rates.status().items()},
                           **{f'setpoints_{k}': n for k, n in
                              self._setpoint_guard.counters.items()})
             if self._commands is not None:

@@ -26,7 +26,7 @@ from rclpy.task import Future
 from risouav_msgs.action import FlyMission
 from risouav_msgs.msg import (AmbulanceState, LinkQuality, MissionStatus, Setpoint, TubePath,
                               VehicleState)
-from risouav_planner.ros import LATCHED_QOS, run_node
+from risouav_planner.ros import LATCHED_QOS, PolledSubscription, run_node
 from risouav_planner.ros.clock import NodeTime
 from risouav_planner.scenario import load_scenario
 from std_srvs.srv import Trigger
@@ -61,12 +61,13 @@ class MissionExecutive(Node):
         self._latest = {}
         self._tube_arrays = None
         self._time = NodeTime(self)
-        for msg_type, topic, qos in (
-                (VehicleState, 'vehicle_state', 10), (AmbulanceState, 'ambulance/state', 10),
-                (LinkQuality, 'link_quality', 10), (Setpoint, 'setpoint', 10),
-                (MissionStatus, 'mission_status', LATCHED_QOS),
-                (TubePath, 'tube_path', LATCHED_QOS)):
-            self.create_subscription(msg_type, topic, self._keep(topic), qos)
+        # the frequent inputs are taken by the mission loop when it looks (ros.polled)
+        self._inputs = [PolledSubscription(self, msg_type, topic, self._keep(topic))
+                        for msg_type, topic in (
+                            (VehicleState, 'vehicle_state'), (AmbulanceState, 'ambulance/state'),
+                            (LinkQuality, 'link_quality'), (Setpoint, 'setpoint'))]
+        for msg_type, topic in ((MissionStatus, 'mission_status'), (TubePath, 'tube_path')):
+            self.create_subscription(msg_type, topic, self._keep(topic), LATCHED_QOS)
         self._triggers = {name: self.create_client(Trigger, srv)
                           for name, srv in SERVICES.items()}
         self._server = ActionServer(
@@ -88,6 +89,8 @@ class MissionExecutive(Node):
         return cb
 
     def _observe(self):
+        for sub in self._inputs:
+            sub.drain()
         with self._lock:
             v = self._latest.get('vehicle_state')
             a = self._latest.get('ambulance/state')

@@ -45,7 +45,7 @@ from risouav_msgs.msg import (AmbulanceState, LinkQuality, MissionStatus, Setpoi
                               VehicleState)
 from risouav_planner import auth
 from risouav_planner.evaluation.metrics import flight_rows_metrics
-from risouav_planner.ros import BackgroundNode, LATCHED_QOS
+from risouav_planner.ros import BackgroundNode, LATCHED_QOS, PolledSubscription
 from risouav_planner.scenario import load_scenario
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -85,10 +85,13 @@ class MissionMonitor(BackgroundNode):
         self.t0 = None
         self.wall_t0 = None  # time.monotonic() at t0: the speed the graph kept
         n = self.node
-        n.create_subscription(VehicleState, 'vehicle_state', self._set('vehicle'), 10)
-        n.create_subscription(AmbulanceState, 'ambulance/state', self._set('ambulance'), 10)
-        n.create_subscription(LinkQuality, 'link_quality', self._set('link'), 10)
-        n.create_subscription(Setpoint, 'setpoint', self._set('setpoint'), 50)
+        # the frequent inputs are taken at each sample (ros.polled), not one wake-up each
+        self._inputs = [PolledSubscription(n, msg_type, topic, self._set(name))
+                        for msg_type, topic, name in (
+                            (VehicleState, 'vehicle_state', 'vehicle'),
+                            (AmbulanceState, 'ambulance/state', 'ambulance'),
+                            (LinkQuality, 'link_quality', 'link'),
+                            (Setpoint, 'setpoint', 'setpoint'))]
         n.create_subscription(TubePath, 'tube_path', self._set('tube'), LATCHED_QOS)
         n.create_subscription(MissionStatus, 'mission_status', self._on_status, LATCHED_QOS)
         self.lifecycle = None  # the lifecycle manager's last report (a managed graph)
@@ -195,6 +198,8 @@ class MissionMonitor(BackgroundNode):
         return timers[0]
 
     def _sample(self):
+        for sub in self._inputs:
+            sub.drain()
         with self.lock:
             if not self.sampling or self.vehicle is None or self.ambulance is None:
                 return

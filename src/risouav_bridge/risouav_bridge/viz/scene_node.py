@@ -29,7 +29,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from risouav_msgs.msg import AmbulanceState, LinkQuality, Setpoint, TubePath, VehicleState
 from risouav_planner.geo import EnuFrame
-from risouav_planner.ros import Diagnostics, LATCHED_QOS, run_node, scenario_parameters
+from risouav_planner.ros import (Diagnostics, LATCHED_QOS, PolledSubscription, run_node,
+                                 scenario_parameters)
 
 from risouav_bridge.viz.scene import (dynamic_entities, finite, location_fix, SceneState,
                                       scenario_buildings, static_entities)
@@ -103,12 +104,13 @@ class ScenePublisher(Node):
         if self._frame is not None:
             self._fix_pubs = {n: self.create_publisher(LocationFix, f'location/{n}', 10)
                               for n in ('uav', 'ambulance')}
-        self.create_subscription(VehicleState, 'vehicle_state', self._on_vehicle, 10)
-        self.create_subscription(AmbulanceState, 'ambulance/state', self._on_ambulance, 10)
+        # the frequent inputs are taken when the scene is built (ros.polled), each of them
+        self._inputs = [PolledSubscription(self, *a) for a in (
+            (VehicleState, 'vehicle_state', self._on_vehicle),
+            (AmbulanceState, 'ambulance/state', self._on_ambulance),
+            (Path, 'horizon', self._on_horizon), (Setpoint, 'setpoint', self._on_setpoint),
+            (LinkQuality, 'link_quality', self._on_link))]
         self.create_subscription(TubePath, 'tube_path', self._on_tube, LATCHED_QOS)
-        self.create_subscription(Path, 'horizon', self._on_horizon, 10)
-        self.create_subscription(Setpoint, 'setpoint', self._on_setpoint, 10)
-        self.create_subscription(LinkQuality, 'link_quality', self._on_link, 10)
 
         self._live = None
         self._live_static_at = -math.inf
@@ -186,7 +188,12 @@ class ScenePublisher(Node):
                                             'ambulance_cross')
         return out
 
+    def _drain(self):
+        for sub in self._inputs:
+            sub.drain()
+
     def _publish(self):
+        self._drain()
         now = self.get_clock().now()
         stamp = now.to_msg()
         entities = dynamic_entities(self._state)
@@ -229,6 +236,7 @@ class ScenePublisher(Node):
             self._rejected['live'] = self._rejected.get('live', 0) + 1
 
     def _report(self):
+        self._drain()
         missing = [n for n in ('uav', 'ambulance', 'tube', 'link')
                    if getattr(self._state, n) is None]
         bad = sum(self._rejected.values())

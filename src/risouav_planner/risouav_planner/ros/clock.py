@@ -12,13 +12,14 @@ would make every stored time meaningless.
 import threading
 import time
 
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time_source import CLOCK_TOPIC
 from rosgraph_msgs.msg import Clock
+
+from risouav_planner.ros.polled import NotOnExecutor
 
 # Longest wall wait between two checks of `running` while sleeping (shutdown is noticed).
 WAKE_S = 0.05
@@ -87,19 +88,6 @@ class NodeTime:
             self._jump = None
 
 
-class _NotOnExecutor(CallbackGroup):
-    """A callback group no executor runs: its entities stay out of the executor's wait set."""
-
-    def can_execute(self, entity):
-        return False
-
-    def beginning_execution(self, entity):
-        return False
-
-    def ending_execution(self, entity):
-        pass
-
-
 class ClockReceiver:
     """
     A node's /clock taken on a thread of its own instead of on the node's executor.
@@ -124,7 +112,7 @@ class ClockReceiver:
         self._ts._clock_sub = None
         # use_sim_time set false then true again: rclpy would subscribe a second time
         self._ts._subscribe_to_clock_topic = lambda: None
-        group = _NotOnExecutor()
+        group = NotOnExecutor()
         self._sub = node.create_subscription(
             Clock, CLOCK_TOPIC, self._ts.clock_callback,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
