@@ -53,8 +53,25 @@ PUBLISHER = textwrap.dedent('''
             raise
 ''')
 
-NODE = textwrap.dedent('''
-    import os, resource, signal, sys, threading, time
+# Both node children: after warmup s, print the CPU fraction over measure s (all threads) and
+# how much count() grew meanwhile, then stop the node as SIGINT does.
+MEASURE = textwrap.dedent('''
+    import os, resource, signal, threading, time
+
+    def measure_then_stop(count, warmup, measure):
+        def measure_now():
+            time.sleep(warmup)
+            r0, k0 = resource.getrusage(resource.RUSAGE_SELF), count()
+            time.sleep(measure)
+            r1 = resource.getrusage(resource.RUSAGE_SELF)
+            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            print(f'{cpu / measure} {count() - k0}', flush=True)
+            os.kill(os.getpid(), signal.SIGINT)
+        threading.Thread(target=measure_now, daemon=True).start()
+''')
+
+NODE = MEASURE + textwrap.dedent('''
+    import sys
     import rclpy
     from rclpy.parameter import Parameter
     import risouav_planner.ros.node as ros_node
@@ -75,16 +92,7 @@ NODE = textwrap.dedent('''
         node = rclpy.create_node('bench_clock_node', parameter_overrides=[
             Parameter('use_sim_time', value=True)])
         node.create_timer(0.1, lambda: ticks.__setitem__(0, ticks[0] + 1))
-
-        def measure_then_stop():
-            time.sleep(warmup)
-            r0, k0 = resource.getrusage(resource.RUSAGE_SELF), ticks[0]
-            time.sleep(measure)
-            r1 = resource.getrusage(resource.RUSAGE_SELF)
-            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
-            print(f'{cpu / measure} {ticks[0] - k0}', flush=True)
-            os.kill(os.getpid(), signal.SIGINT)
-        threading.Thread(target=measure_then_stop, daemon=True).start()
+        measure_then_stop(lambda: ticks[0], warmup, measure)
         return node
 
     sys.exit(ros_node.run_node(factory))
@@ -111,8 +119,8 @@ STATE_PUBLISHER = textwrap.dedent('''
             raise
 ''')
 
-READER = textwrap.dedent('''
-    import os, resource, signal, sys, threading, time
+READER = MEASURE + textwrap.dedent('''
+    import sys
     import rclpy
     from risouav_msgs.msg import VehicleState
     from risouav_planner.ros import PolledSubscription, run_node
@@ -130,16 +138,7 @@ READER = textwrap.dedent('''
             node.create_subscription(VehicleState, 'vehicle_state',
                                      lambda m: got.append(m.time_boot), 100)
             node.create_timer(1.0 / drain_hz, lambda: None)
-
-        def measure_then_stop():
-            time.sleep(warmup)
-            r0, k0 = resource.getrusage(resource.RUSAGE_SELF), len(got)
-            time.sleep(measure)
-            r1 = resource.getrusage(resource.RUSAGE_SELF)
-            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
-            print(f'{cpu / measure} {len(got) - k0}', flush=True)
-            os.kill(os.getpid(), signal.SIGINT)
-        threading.Thread(target=measure_then_stop, daemon=True).start()
+        measure_then_stop(lambda: len(got), warmup, measure)
         return node
 
     sys.exit(run_node(factory))
@@ -180,9 +179,19 @@ def _medians(kinds):
     return {k: statistics.median(v) for k, v in got.items()}, got, counts
 
 
+def _pair(what, names, a, b, settings):
+    """Rows: the CPU of each way (a: rclpy's, b: ours) and the share b saves."""
+    return [
+        {'figure': f'CPU of {what}, {names[0]}', 'unit': '% core', 'value': round(100 * a, 2),
+         'settings': settings},
+        {'figure': f'CPU of {what}, {names[1]}', 'unit': '% core', 'value': round(100 * b, 2),
+         'settings': settings},
+        {'figure': f'CPU saved by the {names[1]}', 'unit': '%',
+         'value': round(100 * (1 - b / a), 1), 'target': '> 0', 'settings': settings}]
+
+
 def run():
     """Return the rows: CPU per node with each /clock path and each input path, the savings."""
-    rows = []
     med, got, ticks = _medians(('rclpy', 'receiver'))
     settings = {'clock_hz': RATE, 'measure_s': MEASURE_S, 'repeats': REPEATS,
                 'timer_ticks': ticks,
@@ -191,13 +200,8 @@ def run():
     a, b = med['rclpy'], med['receiver']
     print(f'  /clock at {RATE:g} Hz: rclpy {100 * a:.1f} % of a core, ClockReceiver '
           f'{100 * b:.1f} %', flush=True)
-    rows += [
-        {'figure': f'CPU of one sim-time node at {RATE:g} Hz /clock, rclpy TimeSource',
-         'unit': '% core', 'value': round(100 * a, 2), 'settings': settings},
-        {'figure': f'CPU of one sim-time node at {RATE:g} Hz /clock, ClockReceiver',
-         'unit': '% core', 'value': round(100 * b, 2), 'settings': settings},
-        {'figure': 'CPU saved per sim-time node by the ClockReceiver', 'unit': '%',
-         'value': round(100 * (1 - b / a), 1), 'target': '> 0', 'settings': settings}]
+    rows = _pair(f'one sim-time node at {RATE:g} Hz /clock',
+                 ('rclpy TimeSource', 'ClockReceiver'), a, b, settings)
     med, got, counts = _medians(('subscribed', 'polled'))
     settings = {'state_hz': STATE_HZ, 'drain_hz': DRAIN_HZ, 'measure_s': MEASURE_S,
                 'repeats': REPEATS, 'messages_received': counts,
@@ -208,13 +212,8 @@ def run():
     print(f'  VehicleState at {STATE_HZ:g} Hz read at {DRAIN_HZ:g} Hz: subscription '
           f'{100 * a:.1f} % of a core, PolledSubscription {100 * b:.1f} %; received {counts}',
           flush=True)
-    rows += [
-        {'figure': f'CPU of a node taking {STATE_HZ:g} Hz VehicleState, executor subscription',
-         'unit': '% core', 'value': round(100 * a, 2), 'settings': settings},
-        {'figure': f'CPU of a node taking {STATE_HZ:g} Hz VehicleState, PolledSubscription',
-         'unit': '% core', 'value': round(100 * b, 2), 'settings': settings},
-        {'figure': 'CPU saved per node by the PolledSubscription', 'unit': '%',
-         'value': round(100 * (1 - b / a), 1), 'target': '> 0', 'settings': settings},
-        {'figure': 'messages lost by either (received < 90 % of those sent)', 'unit': '',
-         'value': int(lost), 'target': '<= 0', 'settings': settings}]
+    rows += _pair(f'a node taking {STATE_HZ:g} Hz VehicleState',
+                  ('executor subscription', 'PolledSubscription'), a, b, settings)
+    rows.append({'figure': 'messages lost by either (received < 90 % of those sent)',
+                 'unit': '', 'value': int(lost), 'target': '<= 0', 'settings': settings})
     return rows
