@@ -17,7 +17,9 @@ WORKDIR /opt/risouav
 ARG PIP_CERT=
 # Dependencies first: this layer is reused until the pins change.
 COPY ros2_ws/requirements.txt ros2_ws/bootstrap.sh ros2_ws/fixup_cmake.py ros2_ws/env.sh ros2_ws/
-RUN if [ -z "$PIP_CERT" ]; then unset PIP_CERT; fi; ros2_ws/bootstrap.sh --deps-only
+# (the installers' download caches are dropped in the same layer: the image needs the venv only)
+RUN if [ -z "$PIP_CERT" ]; then unset PIP_CERT; fi; ros2_ws/bootstrap.sh --deps-only \
+    && rm -rf /root/.cache/uv /root/.cache/pip
 
 COPY src src
 COPY maps maps
