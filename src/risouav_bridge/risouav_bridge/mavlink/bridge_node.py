@@ -81,7 +81,6 @@ from risouav_bridge.mavlink import navsat, offboard, px4, stream_rates, telemetr
 from risouav_bridge.mavlink.link import MavlinkLink
 from risouav_bridge.mavlink.lockstep import PlannerLockstep
 from risouav_bridge.mavlink.safety import finite_target, SafetyFilter
-from risouav_bridge.mavlink.stream_rates import StreamRates
 from risouav_bridge.mavlink.telemetry import TelemetryObserver
 
 PARAMETERS = [
@@ -211,9 +210,10 @@ class MavlinkBridge(ManagedNode):
         self._telemetry = TelemetryObserver(p['target_system'], p['target_component'])
         # with sim time the sim's lockstep waits for the planner too (mavlink.lockstep)
         self._lockstep = PlannerLockstep() if self._time.simulated else None
-        self._rates = StreamRates({stream_rates.ATTITUDE: p['attitude_rate'],
-                                   stream_rates.GLOBAL_POSITION_INT: p['global_position_rate']},
-                                  p['command_timeout'], p['command_attempts'])
+        self._rates = stream_rates.StreamRates(
+            {stream_rates.ATTITUDE: p['attitude_rate'],
+             stream_rates.GLOBAL_POSITION_INT: p['global_position_rate']},
+            p['command_timeout'], p['command_attempts'])
         self._rates_link = None  # link_up_time the rates were asked on
         self._vehicle = self._telemetry.vehicle
         self._lock = threading.RLock()

@@ -19,10 +19,12 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time_source import CLOCK_TOPIC
 from rosgraph_msgs.msg import Clock
 
-from risouav_planner.ros.polled import NotOnExecutor
+from risouav_planner.ros.polled import NotOnExecutor, PolledSubscription
 
 # Longest wall wait between two checks of `running` while sleeping (shutdown is noticed).
 WAKE_S = 0.05
+# Longest wall wait of the ClockReceiver between two checks of close() and the context.
+CLOCK_WAIT_S = 0.2
 
 
 class NodeTime:
@@ -98,7 +100,7 @@ class ClockReceiver:
     subscription alone and sets the node's clocks as rclpy's TimeSource does (its
     clock_callback), so timers, jump callbacks and NodeTime see the same time; the executor
     then wakes only when a timer is due or another message comes. The subscription is the
-    node's own (same topic, QoS and node in the graph), in a callback group no executor runs.
+    node's own (same topic, QoS and node in the graph), a PolledSubscription no executor runs.
     Only for a node started with use_sim_time; close() before destroying the node.
     """
 
@@ -112,18 +114,17 @@ class ClockReceiver:
         self._ts._clock_sub = None
         # use_sim_time set false then true again: rclpy would subscribe a second time
         self._ts._subscribe_to_clock_topic = lambda: None
-        group = NotOnExecutor()
-        self._sub = node.create_subscription(
-            Clock, CLOCK_TOPIC, self._ts.clock_callback,
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
-            callback_group=group)
-        self._wake = node.create_guard_condition(lambda: None, callback_group=group)
+        self._clock = PolledSubscription(
+            node, Clock, CLOCK_TOPIC, self._ts.clock_callback,
+            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self._wake = node.create_guard_condition(lambda: None,
+                                                 callback_group=NotOnExecutor())
         self._context = node.context
         self._thread = threading.Thread(target=self._run, name='clock', daemon=True)
         self._thread.start()
 
     def _run(self):
-        sub, wake = self._sub.handle, self._wake.handle
+        sub, wake = self._clock.subscription.handle, self._wake.handle
         wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, self._context.handle)
         try:
             while not self._stop and self._context.ok():
@@ -131,15 +132,9 @@ class ClockReceiver:
                     wait_set.clear_entities()
                     wait_set.add_subscription(sub)
                     wait_set.add_guard_condition(wake)
-                    wait_set.wait(int(WAKE_S * 1e9) * 4)
-                    newest = None
-                    while not self._stop:
-                        taken = sub.take_message(Clock, False)
-                        if taken is None:
-                            break
-                        newest = taken[0]
-                if newest is not None:
-                    self._ts.clock_callback(newest)
+                    wait_set.wait(int(CLOCK_WAIT_S * 1e9))
+                if not self._stop:
+                    self._clock.drain()
         except Exception:  # the context or the node went away under the wait: nothing to tell
             if not self._stop and self._context.ok():
                 raise
